@@ -1,0 +1,42 @@
+"""sb3-nfhiql: offline hierarchical goal-conditioned RL with normalizing-flow policies, for Stable-Baselines3."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
+from sb3_nfhiql.common.flows import ConditionalRealNVP
+from sb3_nfhiql.common.heads import DiagGaussianHead
+from sb3_nfhiql.common.loaders import load_dataset
+from sb3_nfhiql.hiql import HIQL
+from sb3_nfhiql.nfhiql import NFHIQL
+from sb3_nfhiql.version import __version__
+
+# Environment code imports MuJoCo and OGBench: loaded on first use so that training alone stays light.
+_LAZY = {
+    "make_goal_env": "sb3_nfhiql.envs",
+    "evaluate_goal_reaching": "sb3_nfhiql.common.evaluation",
+    "GoalEvalCallback": "sb3_nfhiql.common.evaluation",
+    "builtin_dataset_path": "sb3_nfhiql.datasets",
+    "BUILTIN_DATASETS": "sb3_nfhiql.datasets",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'sb3_nfhiql' has no attribute {name!r}")
+
+
+__all__ = [
+    "NFHIQL",
+    "HIQL",
+    "GoalDataset",
+    "DatasetError",
+    "load_dataset",
+    "ConditionalRealNVP",
+    "DiagGaussianHead",
+    "__version__",
+    *_LAZY,
+]

@@ -1,0 +1,169 @@
+"""The goal-relabelling sampler: HIQL's batches, drawn by index from a :class:`GoalDataset` on the model's device."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+import torch as th
+
+from sb3_nfhiql.common.dataset import GoalDataset
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalSampling:
+    """Where goals come from (SPEC section 2; OGBench's HIQL defaults).
+
+    :param discount: the geometric offset of trajectory goals has success probability ``1 - discount``
+    :param subgoal_steps: ``k``, how far ahead the subgoal lies
+    :param value_p_curgoal: value goals: share of goals equal to the current state
+    :param value_p_trajgoal: value goals: share drawn from the rest of the trajectory
+    :param value_p_randomgoal: value goals: share drawn uniformly from the whole dataset
+    :param value_geom_sample: trajectory value goals at a geometric offset (else uniform over the rest)
+    :param actor_p_curgoal: actor goals: share equal to the current state
+    :param actor_p_trajgoal: actor goals: share drawn from the rest of the trajectory
+    :param actor_p_randomgoal: actor goals: share drawn from the whole dataset
+    :param actor_geom_sample: trajectory actor goals at a geometric offset (else uniform)
+    """
+
+    discount: float = 0.99
+    subgoal_steps: int = 25
+    value_p_curgoal: float = 0.2
+    value_p_trajgoal: float = 0.5
+    value_p_randomgoal: float = 0.3
+    value_geom_sample: bool = True
+    actor_p_curgoal: float = 0.0
+    actor_p_trajgoal: float = 1.0
+    actor_p_randomgoal: float = 0.0
+    actor_geom_sample: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.discount < 1.0:
+            raise ValueError(f"discount: expected a value in (0, 1), found {self.discount}")
+        if not (isinstance(self.subgoal_steps, (int, np.integer)) and self.subgoal_steps >= 1):
+            raise ValueError(f"subgoal_steps: expected an integer >= 1, found {self.subgoal_steps!r}")
+        for prefix in ("value", "actor"):
+            probs = [getattr(self, f"{prefix}_p_{kind}goal") for kind in ("cur", "traj", "random")]
+            if any(p < 0 for p in probs) or not math.isclose(sum(probs), 1.0, abs_tol=1e-6):
+                raise ValueError(
+                    f"{prefix}_p_curgoal + {prefix}_p_trajgoal + {prefix}_p_randomgoal: expected non-negative "
+                    f"values summing to 1, found {probs} (sum {sum(probs):.6g})"
+                )
+
+
+class GoalBatch(NamedTuple):
+    """One relabelled batch; every goal is in the dataset's goal space (``achieved_goal``)."""
+
+    observations: th.Tensor  # s_t
+    next_observations: th.Tensor  # s_{t+1}
+    actions: th.Tensor  # a_t
+    value_goals: th.Tensor  # g for V(s, g)
+    rewards: th.Tensor  # 0 where the value goal is s_t itself, else -1; shape (B,)
+    masks: th.Tensor  # 0 at the goal, else 1; shape (B,)
+    low_actor_goals: th.Tensor  # goal view of s_{min(t + k, episode end)}
+    high_actor_goals: th.Tensor  # g for the high-level policy
+    high_actor_targets: th.Tensor  # goal view of s_{min(t + k, goal index)}
+    high_actor_target_observations: th.Tensor  # the full state at that index, for V(s_{t+k}, g)
+
+
+class GoalRelabelSampler:
+    """Draws HIQL batches by index, never crossing an episode boundary.
+
+    Everything lives on ``device`` as tensors, and indices are drawn there with a seeded generator,
+    so a batch costs a handful of gathers and no host round-trip.
+
+    :param dataset: the trajectories
+    :param sampling: the goal mixture and subgoal settings
+    :param device: where the arrays and batches live
+    :param seed: seed of the index generator
+    """
+
+    def __init__(
+        self, dataset: GoalDataset, sampling: GoalSampling, device: th.device | str = "cpu", seed: int = 0
+    ) -> None:
+        self.dataset, self.sampling = dataset, sampling
+        self.device = th.device(device)
+        self.observations = th.as_tensor(dataset.observations, device=self.device)
+        self.actions = th.as_tensor(dataset.actions, device=self.device)
+        self.goals = (
+            self.observations
+            if dataset.achieved_goals is dataset.observations
+            else th.as_tensor(dataset.achieved_goals, device=self.device)
+        )
+        ends = dataset.episode_ends
+        lengths = dataset.episode_lengths
+        # final[i] = last row of the episode holding row i
+        self.final = th.as_tensor(np.repeat(ends, lengths), device=self.device)
+        self.valid = th.as_tensor(np.flatnonzero(~dataset.terminals), device=self.device)
+        self.num_rows = dataset.num_rows
+        self.generator = th.Generator(device=self.device)
+        self.seed(seed)
+
+    def seed(self, seed: int) -> None:
+        self.generator.manual_seed(int(seed))
+
+    def _rand(self, n: int) -> th.Tensor:
+        return th.rand(n, generator=self.generator, device=self.device)
+
+    def _randint(self, high: int, n: int) -> th.Tensor:
+        return th.randint(high, (n,), generator=self.generator, device=self.device)
+
+    def _trajectory_goals(self, idx: th.Tensor, geometric: bool) -> th.Tensor:
+        """A later row of the same episode: ``idx + Geom(1 - discount)`` clipped at the end, or uniform over the rest."""
+        final = self.final[idx]
+        if geometric:
+            # Inverse CDF of the geometric law on {1, 2, ...}.
+            u = self._rand(len(idx)).clamp_min_(1e-12)
+            offset = th.floor(th.log(u) / math.log(self.sampling.discount)).long() + 1
+            return th.minimum(idx + offset, final)
+        start = th.minimum(idx + 1, final)
+        span = (final - start + 1).to(th.float32)
+        return start + (self._rand(len(idx)) * span).long().clamp_max_(final - start)
+
+    def _goal_indices(self, idx: th.Tensor, p_cur: float, p_traj: float, geometric: bool) -> th.Tensor:
+        n = len(idx)
+        traj = self._trajectory_goals(idx, geometric)
+        random = self._randint(self.num_rows, n)
+        # Chain of two draws gives the three-way mixture (cur, traj, random).
+        p_traj_given_not_cur = p_traj / (1.0 - p_cur) if p_cur < 1.0 else 0.0
+        goal = th.where(self._rand(n) < p_traj_given_not_cur, traj, random)
+        return th.where(self._rand(n) < p_cur, idx, goal)
+
+    def sample_indices(self, batch_size: int) -> dict[str, th.Tensor]:
+        """The row indices behind one batch (exposed for tests and for other algorithms' batches)."""
+        s = self.sampling
+        idx = self.valid[self._randint(len(self.valid), batch_size)]
+        value_goal = self._goal_indices(idx, s.value_p_curgoal, s.value_p_trajgoal, s.value_geom_sample)
+        actor_goal = self._goal_indices(idx, s.actor_p_curgoal, s.actor_p_trajgoal, s.actor_geom_sample)
+        final = self.final[idx]
+        ahead = idx + s.subgoal_steps
+        # A random actor goal may lie in another episode: then the subgoal target stays in this one.
+        same_episode = (actor_goal >= idx) & (actor_goal <= final)
+        high_target = th.where(same_episode, th.minimum(ahead, actor_goal), th.minimum(ahead, final))
+        return dict(
+            idx=idx,
+            value_goal=value_goal,
+            low_goal=th.minimum(ahead, final),
+            high_goal=actor_goal,
+            high_target=high_target,
+        )
+
+    def sample(self, batch_size: int) -> GoalBatch:
+        """One batch of ``batch_size`` relabelled transitions."""
+        i = self.sample_indices(batch_size)
+        idx = i["idx"]
+        success = (idx == i["value_goal"]).to(th.float32)
+        return GoalBatch(
+            observations=self.observations[idx],
+            next_observations=self.observations[idx + 1],
+            actions=self.actions[idx],
+            value_goals=self.goals[i["value_goal"]],
+            rewards=success - 1.0,
+            masks=1.0 - success,
+            low_actor_goals=self.goals[i["low_goal"]],
+            high_actor_goals=self.goals[i["high_goal"]],
+            high_actor_targets=self.goals[i["high_target"]],
+            high_actor_target_observations=self.observations[i["high_target"]],
+        )

@@ -1,0 +1,275 @@
+"""Conditional density heads ``pi(x | context)`` for the two NF-HIQL policies.
+
+A head is a density over ``x`` (an action or a subgoal) that can be evaluated exactly (``log_prob``) and sampled
+with the reparameterisation trick. The algorithm code only talks to :class:`ConditionalHead`, so a flow
+(:class:`sb3_nfhiql.common.flows.ConditionalRealNVP`) and the HIQL Gaussian (:class:`DiagGaussianHead`) are
+interchangeable.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+DETERMINISTIC_STRATEGIES = ("zero", "best_of_n", "temperature")
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def mlp(
+    in_dim: int,
+    hidden: Sequence[int],
+    out_dim: int | None,
+    activation: type[nn.Module] = nn.GELU,
+    layer_norm: bool = False,
+    zero_last: bool = False,
+) -> nn.Sequential:
+    """Plain MLP: ``[Linear -> (LayerNorm) -> activation] * len(hidden) -> Linear``.
+
+    :param in_dim: input features
+    :param hidden: hidden layer widths
+    :param out_dim: output features; ``None`` ends on the last (activated) hidden layer
+    :param activation: activation class, instantiated once per layer
+    :param layer_norm: LayerNorm after each hidden Linear
+    :param zero_last: zero the weights and bias of the output layer (a flow block then starts as the identity)
+    """
+    layers: list[nn.Module] = []
+    width = in_dim
+    for h in hidden:
+        layers.append(nn.Linear(width, h))
+        if layer_norm:
+            layers.append(nn.LayerNorm(h))
+        layers.append(activation())
+        width = h
+    if out_dim is not None:
+        last = nn.Linear(width, out_dim)
+        if zero_last:
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+        layers.append(last)
+    return nn.Sequential(*layers)
+
+
+def standard_normal_log_prob(u: Tensor) -> Tensor:
+    """``log N(u; 0, I)`` summed over the last dimension."""
+    return -0.5 * (u.square().sum(-1) + u.shape[-1] * _LOG_2PI)
+
+
+class ConditionalHead(nn.Module, ABC):
+    """Base class of a conditional density ``pi(x | context)`` over ``R^dim`` (batch first).
+
+    ``log_prob`` values returned by the sampling methods are always the density of the head itself
+    (temperature 1), also when the sample was drawn at another temperature: this is what best-of-N ranks by.
+
+    :param dim: dimension of ``x``
+    :param context_dim: dimension of the context
+    :param noise_std: std of the Gaussian noise added to the targets in ``log_prob`` in training mode.
+        It keeps a density from collapsing onto degenerate targets (phi on a sphere, actions at +-1), SPEC 8.
+    :param deterministic_strategy: default of :meth:`deterministic`: "zero", "best_of_n" or "temperature"
+    :param n_samples: number of candidates of "best_of_n"
+    :param best_of_n_temperature: temperature the "best_of_n" candidates are drawn at
+    :param deterministic_temperature: temperature of the "temperature" strategy
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        context_dim: int,
+        noise_std: float = 0.0,
+        deterministic_strategy: str = "zero",
+        n_samples: int = 16,
+        best_of_n_temperature: float = 1.0,
+        deterministic_temperature: float = 0.5,
+    ) -> None:
+        super().__init__()
+        if dim < 1:
+            raise ValueError(f"dim must be >= 1, got {dim}")
+        if noise_std < 0:
+            raise ValueError(f"noise_std must be >= 0, got {noise_std}")
+        if n_samples < 1:
+            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        self._check_strategy(deterministic_strategy)
+        self.dim = dim
+        self.context_dim = context_dim
+        self.noise_std = float(noise_std)
+        self.deterministic_strategy = deterministic_strategy
+        self.n_samples = n_samples
+        self.best_of_n_temperature = float(best_of_n_temperature)
+        self.deterministic_temperature = float(deterministic_temperature)
+
+    @staticmethod
+    def _check_strategy(strategy: str) -> None:
+        if strategy not in DETERMINISTIC_STRATEGIES:
+            raise ValueError(f"unknown deterministic strategy {strategy!r}, expected one of {DETERMINISTIC_STRATEGIES}")
+
+    # --- what a concrete head implements ---------------------------------------------------------------------
+    @abstractmethod
+    def _log_prob(self, x: Tensor, context: Tensor) -> Tensor:
+        """Exact ``log pi(x | context)``, shape ``[B]``, without target noise."""
+
+    @abstractmethod
+    def sample_and_log_prob(self, context: Tensor, temperature: float = 1.0) -> tuple[Tensor, Tensor]:
+        """Reparameterised sample drawn at ``temperature`` and its log-density under the head.
+
+        :param context: ``[B, context_dim]``
+        :param temperature: scale of the base noise; 0 gives the "zero" action
+        :return: ``x`` ``[B, dim]`` and ``log pi(x | context)`` ``[B]``
+        """
+
+    @abstractmethod
+    def _zero(self, context: Tensor) -> Tensor:
+        """The sample of base noise ``u = 0`` (the mean for a Gaussian)."""
+
+    @abstractmethod
+    def max_log_scale(self) -> Tensor:
+        """Largest absolute log-scale of the head (scalar tensor, detached), for monitoring."""
+
+    # --- shared behaviour ------------------------------------------------------------------------------------
+    def log_prob(self, x: Tensor, context: Tensor) -> Tensor:
+        """``log pi(x | context)``, shape ``[B]``; in training mode with ``noise_std > 0``, of noisy targets.
+
+        :param x: ``[B, dim]``
+        :param context: ``[B, context_dim]``
+        """
+        if self.training and self.noise_std > 0:
+            x = x + self.noise_std * torch.randn_like(x)
+        return self._log_prob(x, context)
+
+    def sample(self, context: Tensor, temperature: float = 1.0) -> Tensor:
+        """Reparameterised sample ``[B, dim]`` (gradients reach the parameters).
+
+        :param context: ``[B, context_dim]``
+        :param temperature: scale of the base noise
+        """
+        return self.sample_and_log_prob(context, temperature)[0]
+
+    def _candidates(self, context: Tensor, n: int, temperature: float) -> tuple[Tensor, Tensor]:
+        """``n`` samples per context row, shaped ``[n, B, dim]`` and ``[n, B]``."""
+        batch = context.shape[0]
+        x, log_p = self.sample_and_log_prob(context.repeat(n, 1), temperature)
+        return x.view(n, batch, self.dim), log_p.view(n, batch)
+
+    def deterministic(self, context: Tensor, strategy: str | None = None) -> Tensor:
+        """A single "greedy" output per context row, ``[B, dim]``.
+
+        - "zero": push ``u = 0`` through the head (the mean for a Gaussian; not the mode of a flow);
+        - "best_of_n": of ``n_samples`` candidates drawn at ``best_of_n_temperature``, the one of highest
+          log-density, chosen per row;
+        - "temperature": one sample at ``deterministic_temperature``.
+
+        :param context: ``[B, context_dim]``
+        :param strategy: overrides the strategy given to the constructor
+        """
+        strategy = self.deterministic_strategy if strategy is None else strategy
+        self._check_strategy(strategy)
+        if strategy == "zero":
+            return self._zero(context)
+        if strategy == "temperature":
+            return self.sample(context, self.deterministic_temperature)
+        x, log_p = self._candidates(context, self.n_samples, self.best_of_n_temperature)
+        best = log_p.argmax(0)  # [B]
+        return x.gather(0, best.view(1, -1, 1).expand(1, -1, self.dim)).squeeze(0)
+
+    def entropy(self, context: Tensor, n_samples: int = 16) -> Tensor:
+        """Monte-Carlo entropy ``-E_{x ~ pi(.|c)}[log pi(x | c)]`` per row, ``[B]`` (differentiable).
+
+        :param context: ``[B, context_dim]``
+        :param n_samples: samples per row
+        """
+        return -self._candidates(context, n_samples, 1.0)[1].mean(0)
+
+
+class DiagGaussianHead(ConditionalHead):
+    """Diagonal Gaussian ``N(mu(c), diag(sigma^2))``, the HIQL actor.
+
+    ``fixed_std=1.0`` (default) reproduces OGBench HIQL's constant std. ``fixed_std=None`` learns a
+    state-independent log-std vector, or a state-dependent one (a second output of the trunk) when
+    ``state_dependent_std=True``; ``state_dependent_std=True`` takes precedence over ``fixed_std``.
+
+    :param dim: dimension of ``x``
+    :param context_dim: dimension of the context
+    :param hidden: trunk widths
+    :param activation: trunk activation class
+    :param state_dependent_std: the log std is an output of the trunk
+    :param fixed_std: constant std, or ``None`` to learn it
+    :param log_std_bounds: clamp of a learned log std
+    :param layer_norm: LayerNorm in the trunk
+    :param noise_std: see :class:`ConditionalHead`
+    :param deterministic_strategy: see :class:`ConditionalHead`
+    :param n_samples: see :class:`ConditionalHead`
+    :param best_of_n_temperature: see :class:`ConditionalHead`
+    :param deterministic_temperature: see :class:`ConditionalHead`
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        context_dim: int,
+        hidden: Sequence[int] = (512, 512, 512),
+        activation: type[nn.Module] = nn.GELU,
+        state_dependent_std: bool = False,
+        fixed_std: float | None = 1.0,
+        log_std_bounds: tuple[float, float] = (-5.0, 2.0),
+        layer_norm: bool = False,
+        noise_std: float = 0.0,
+        deterministic_strategy: str = "zero",
+        n_samples: int = 16,
+        best_of_n_temperature: float = 1.0,
+        deterministic_temperature: float = 0.5,
+    ) -> None:
+        super().__init__(
+            dim, context_dim, noise_std, deterministic_strategy, n_samples, best_of_n_temperature,
+            deterministic_temperature,
+        )
+        if fixed_std is not None and fixed_std <= 0 and not state_dependent_std:
+            raise ValueError(f"fixed_std must be > 0 or None, got {fixed_std}")
+        self.state_dependent_std = state_dependent_std
+        self.log_std_bounds = (float(log_std_bounds[0]), float(log_std_bounds[1]))
+        self.trunk = mlp(context_dim, hidden, None, activation, layer_norm)
+        width = hidden[-1] if len(hidden) else context_dim
+        self.mean_layer = nn.Linear(width, dim)
+        self.log_std_layer = nn.Linear(width, dim) if state_dependent_std else None
+        if state_dependent_std or fixed_std is not None:
+            self.log_std = None
+        else:
+            self.log_std = nn.Parameter(torch.zeros(dim))
+        fixed = 0.0 if state_dependent_std or fixed_std is None else math.log(fixed_std)
+        # a non-persistent buffer follows .to()/.double() but stays out of the state_dict
+        self.register_buffer("_fixed_log_std", torch.full((dim,), fixed), persistent=False)
+        self.register_buffer("_last_max_log_std", torch.tensor(abs(fixed)), persistent=False)
+
+    def mean_and_log_std(self, context: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean ``[B, dim]`` and log std (``[B, dim]`` or ``[dim]``, broadcastable) at ``context``."""
+        h = self.trunk(context)
+        mean = self.mean_layer(h)
+        if self.log_std_layer is not None:
+            log_std = self.log_std_layer(h).clamp(*self.log_std_bounds)
+            if log_std.numel():  # a shape check, not a tensor value: no host-device sync
+                self._last_max_log_std = log_std.detach().abs().amax()
+        elif self.log_std is not None:
+            log_std = self.log_std.clamp(*self.log_std_bounds)
+        else:
+            log_std = self._fixed_log_std
+        return mean, log_std
+
+    def _log_prob(self, x: Tensor, context: Tensor) -> Tensor:
+        mean, log_std = self.mean_and_log_std(context)
+        z = (x - mean) * torch.exp(-log_std)
+        return standard_normal_log_prob(z) - log_std.expand_as(x).sum(-1)
+
+    def sample_and_log_prob(self, context: Tensor, temperature: float = 1.0) -> tuple[Tensor, Tensor]:
+        mean, log_std = self.mean_and_log_std(context)
+        z = temperature * torch.randn_like(mean)
+        return mean + z * log_std.exp(), standard_normal_log_prob(z) - log_std.expand_as(mean).sum(-1)
+
+    def _zero(self, context: Tensor) -> Tensor:
+        return self.mean_layer(self.trunk(context))
+
+    def max_log_scale(self) -> Tensor:
+        """Largest ``|log std|``: of the parameter/constant, or of the last forward pass when state-dependent."""
+        if self.log_std is not None and self.log_std_layer is None:
+            return self.log_std.detach().clamp(*self.log_std_bounds).abs().amax()
+        return self._last_max_log_std

@@ -1,0 +1,74 @@
+"""The losses, written as the paper's equations. Every tensor that enters them is shape ``(B,)`` or ``(heads, B)``.
+
+A ``(B, 1)`` value against ``(B,)`` rewards would broadcast the TD target to ``(B, B)`` and collapse ``V`` to a
+constant (SPEC section 4), so each function checks the shapes it is given.
+"""
+
+from __future__ import annotations
+
+import torch as th
+
+
+def _check_rows(name: str, x: th.Tensor, batch: int) -> None:
+    if x.shape[-1] != batch or x.dim() > 2:
+        raise ValueError(f"{name}: expected shape (B,) or (heads, B) with B={batch}, found {tuple(x.shape)}")
+
+
+def expectile_weight(adv: th.Tensor, expectile: float) -> th.Tensor:
+    """``|tau - 1(adv < 0)|``: the asymmetric weight of expectile regression."""
+    return (expectile - (adv < 0).to(adv.dtype)).abs()
+
+
+def ivl_value_loss(
+    v: th.Tensor,
+    target_v: th.Tensor,
+    target_next_v: th.Tensor,
+    rewards: th.Tensor,
+    masks: th.Tensor,
+    discount: float,
+    expectile: float,
+) -> tuple[th.Tensor, th.Tensor]:
+    """Action-free IQL with two heads (HIQL's value loss).
+
+    ``q = r + gamma * mask * min_i V_target_i(s', g)``, ``adv = q - mean_i V_target_i(s, g)``,
+    ``L = sum_i mean(|tau - 1(adv < 0)| * (r + gamma * mask * V_target_i(s', g) - V_i(s, g))^2)``.
+
+    :param v: online heads ``V_i(s, g)``, ``(heads, B)``
+    :param target_v: target heads ``V_target_i(s, g)``, ``(heads, B)``
+    :param target_next_v: target heads ``V_target_i(s', g)``, ``(heads, B)``
+    :param rewards: ``(B,)``
+    :param masks: ``(B,)``
+    :return: the loss and ``adv`` ``(B,)``
+    """
+    batch = rewards.shape[0]
+    for name, x in (("v", v), ("target_v", target_v), ("target_next_v", target_next_v), ("masks", masks)):
+        _check_rows(name, x, batch)
+    if rewards.dim() != 1:
+        raise ValueError(f"rewards: expected shape (B,), found {tuple(rewards.shape)}")
+    q = rewards + discount * masks * target_next_v.min(dim=0).values
+    adv = q - target_v.mean(dim=0)
+    q_i = rewards + discount * masks * target_next_v
+    loss = (expectile_weight(adv, expectile) * (q_i - v).square()).mean(dim=-1).sum()
+    return loss, adv
+
+
+def awr_weights(adv: th.Tensor, alpha: float, max_weight: float = 100.0) -> th.Tensor:
+    """``w = min(exp(alpha * A), max_weight)``."""
+    return th.exp(alpha * adv).clamp_max(max_weight)
+
+
+def awr_loss(log_prob: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """Advantage-weighted maximum likelihood: ``-mean(w * log pi(x | c))``."""
+    _check_rows("log_prob", log_prob, weights.shape[0])
+    if log_prob.shape != weights.shape:
+        raise ValueError(f"log_prob: expected the shape of the weights {tuple(weights.shape)}, found {tuple(log_prob.shape)}")
+    return -(weights * log_prob).mean()
+
+
+def weight_stats(weights: th.Tensor, max_weight: float) -> dict[str, th.Tensor]:
+    """Mean, share clipped at ``max_weight`` and effective sample size ``(sum w)^2 / (B sum w^2)`` (1 = uniform)."""
+    return {
+        "weight_mean": weights.mean(),
+        "weight_clipped": (weights >= max_weight).to(weights.dtype).mean(),
+        "ess": weights.sum().square() / (weights.numel() * weights.square().sum()),
+    }

@@ -1,0 +1,115 @@
+"""MLPs shared by the algorithms: a plain MLP, an ensemble evaluated as one batched network, HIQL's goal_rep."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+
+
+class MLP(nn.Sequential):
+    """``Linear -> [LayerNorm] -> GELU`` blocks, then a final ``Linear``.
+
+    :param in_dim: input features
+    :param hidden: hidden layer widths
+    :param out_dim: output features
+    :param layer_norm: LayerNorm after each hidden Linear (HIQL's value and goal_rep use it; its actors do not)
+    :param activation: activation class
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: Sequence[int],
+        out_dim: int,
+        layer_norm: bool = False,
+        activation: type[nn.Module] = nn.GELU,
+    ) -> None:
+        layers: list[nn.Module] = []
+        width = in_dim
+        for h in hidden:
+            layers.append(nn.Linear(width, h))
+            if layer_norm:
+                layers.append(nn.LayerNorm(h))
+            layers.append(activation())
+            width = h
+        layers.append(nn.Linear(width, out_dim))
+        super().__init__(*layers)
+
+
+class EnsembleMLP(nn.Module):
+    """``n`` independent MLPs with stacked weights, evaluated with one batched matmul per layer.
+
+    The two value heads of IVL see the same inputs: stacking them turns 2 small matmuls per layer into one
+    ``baddbmm``, which runs faster on CPU and launches fewer kernels on GPU.
+
+    :param n: ensemble members
+    :param in_dim: input features
+    :param hidden: hidden widths
+    :param out_dim: outputs per member
+    :param layer_norm: per-member LayerNorm after each hidden layer
+    """
+
+    def __init__(self, n: int, in_dim: int, hidden: Sequence[int], out_dim: int = 1, layer_norm: bool = True) -> None:
+        super().__init__()
+        self.n, self.layer_norm = n, layer_norm
+        dims = [in_dim, *hidden, out_dim]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        self.ln_weights = nn.ParameterList()
+        self.ln_biases = nn.ParameterList()
+        for i, (fan_in, fan_out) in enumerate(zip(dims[:-1], dims[1:])):
+            # Same initialisation as nn.Linear, member by member.
+            bound = 1.0 / math.sqrt(fan_in)
+            self.weights.append(nn.Parameter(th.empty(n, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(th.empty(n, 1, fan_out).uniform_(-bound, bound)))
+            if layer_norm and i < len(hidden):
+                self.ln_weights.append(nn.Parameter(th.ones(n, 1, fan_out)))
+                self.ln_biases.append(nn.Parameter(th.zeros(n, 1, fan_out)))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """:param x: ``[B, in_dim]`` (shared by all members) or ``[n, B, in_dim]``
+        :return: ``[n, B, out_dim]``"""
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n, -1, -1)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = th.baddbmm(b, x, w)
+            if i < last:
+                if self.layer_norm:
+                    x = F.layer_norm(x, x.shape[-1:]) * self.ln_weights[i] + self.ln_biases[i]
+                x = F.gelu(x)
+        return x
+
+
+class GoalRep(nn.Module):
+    """HIQL's goal representation ``phi(s, g) = sqrt(d) * h / ||h||``, ``h = MLP([s; g])``.
+
+    :param obs_dim: state features
+    :param goal_dim: goal features
+    :param hidden: hidden widths
+    :param rep_dim: ``d``, the representation size
+    :param layer_norm: LayerNorm in the MLP
+    """
+
+    def __init__(self, obs_dim: int, goal_dim: int, hidden: Sequence[int], rep_dim: int, layer_norm: bool = True) -> None:
+        super().__init__()
+        self.rep_dim = rep_dim
+        self.net = MLP(obs_dim + goal_dim, hidden, rep_dim, layer_norm=layer_norm)
+
+    def forward(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
+        return length_normalize(self.net(th.cat([obs, goal], dim=-1)))
+
+
+def length_normalize(h: th.Tensor, eps: float = 1e-6) -> th.Tensor:
+    """Project onto the sphere of radius ``sqrt(d)``, where HIQL's subgoal representations live."""
+    return h * (math.sqrt(h.shape[-1]) / (h.norm(dim=-1, keepdim=True) + eps))
+
+
+@th.no_grad()
+def polyak_update(params: Sequence[th.Tensor], target_params: Sequence[th.Tensor], tau: float) -> None:
+    """``target <- (1 - tau) * target + tau * online``, fused over all tensors."""
+    th._foreach_lerp_(list(target_params), list(params), tau)

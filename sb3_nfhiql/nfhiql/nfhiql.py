@@ -1,0 +1,220 @@
+"""NF-HIQL: HIQL with both policies as conditional RealNVP flows, trained by advantage-weighted maximum likelihood."""
+
+from __future__ import annotations
+
+import os
+from typing import Any, ClassVar, Optional, TypeVar, Union
+
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+
+from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
+from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.losses import awr_loss, awr_weights, ivl_value_loss, weight_stats
+from sb3_nfhiql.common.networks import polyak_update
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
+
+SelfNFHIQL = TypeVar("SelfNFHIQL", bound="NFHIQL")
+
+MAX_AWR_WEIGHT = 100.0
+
+
+class NFHIQL(OfflineGoalAlgorithm):
+    """NF-HIQL (and, with Gaussian heads, HIQL): offline hierarchical goal-conditioned RL.
+
+    One value function ``V(s, g)`` on HIQL's goal representation ``phi``, trained by action-free IQL; a high-level
+    policy ``pi_h(z | s, g)`` proposing the subgoal ``z = phi(s, s_{t+k})`` and a low-level policy ``pi_l(a | s, z)``,
+    both trained by advantage-weighted maximum likelihood.
+
+    :param policy: ``"MultiInputPolicy"`` or a policy class
+    :param env: optional goal env with Dict observations; training needs none
+    :param dataset: a :class:`GoalDataset`, a path or a built-in dataset name (see :func:`sb3_nfhiql.load_dataset`)
+    :param learning_rate: Adam's learning rate
+    :param batch_size: transitions per gradient step
+    :param discount: ``gamma``
+    :param tau: Polyak rate of the target value heads
+    :param expectile: ``tau`` of expectile regression (0.5 is mean regression)
+    :param high_alpha: AWR inverse temperature ``beta_h`` of the high-level policy
+    :param low_alpha: AWR inverse temperature ``beta_l`` of the low-level policy
+    :param subgoal_steps: ``k``, how far ahead subgoals lie
+    :param rep_dim: size of ``phi``
+    :param subgoal_space: ``"rep"`` (phi, HIQL) or ``"state"`` (standardised raw goal view, the paper authors' code)
+    :param value_p_curgoal: share of value goals equal to the current state
+    :param value_p_trajgoal: share of value goals from the same trajectory (geometric offset)
+    :param value_p_randomgoal: share of value goals drawn from the whole dataset
+    :param value_geom_sample: geometric (True) or uniform trajectory value goals
+    :param actor_p_curgoal: share of actor goals equal to the current state
+    :param actor_p_trajgoal: share of actor goals from the same trajectory
+    :param actor_p_randomgoal: share of actor goals from the whole dataset
+    :param actor_geom_sample: geometric (True) or uniform trajectory actor goals
+    :param max_grad_norm: clip the global gradient norm (None: off)
+    :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
+    :param policy_kwargs: network sizes, head settings, ``subgoal_update_interval``, ... (see :class:`NFHIQLPolicy`)
+    :param tensorboard_log: TensorBoard folder
+    :param verbose: 0 silent, 1 info
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param seed: seed of everything random
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFHIQLPolicy}
+    policy: NFHIQLPolicy
+
+    def __init__(
+        self,
+        policy: Union[str, type[NFHIQLPolicy]] = "MultiInputPolicy",
+        env: Optional[Union[GymEnv, str]] = None,
+        dataset: Union[str, os.PathLike, GoalDataset, None] = None,
+        learning_rate: Union[float, Schedule] = 3e-4,
+        batch_size: int = 1024,
+        discount: float = 0.99,
+        tau: float = 0.005,
+        expectile: float = 0.7,
+        high_alpha: float = 3.0,
+        low_alpha: float = 3.0,
+        subgoal_steps: int = 25,
+        rep_dim: int = 10,
+        subgoal_space: str = "rep",
+        value_p_curgoal: float = 0.2,
+        value_p_trajgoal: float = 0.5,
+        value_p_randomgoal: float = 0.3,
+        value_geom_sample: bool = True,
+        actor_p_curgoal: float = 0.0,
+        actor_p_trajgoal: float = 1.0,
+        actor_p_randomgoal: float = 0.0,
+        actor_geom_sample: bool = False,
+        max_grad_norm: Optional[float] = None,
+        dataset_kwargs: Optional[dict[str, Any]] = None,
+        policy_kwargs: Optional[dict[str, Any]] = None,
+        tensorboard_log: Optional[str] = None,
+        verbose: int = 0,
+        device: Union[th.device, str] = "auto",
+        seed: Optional[int] = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        for name, value in (("tau", tau), ("expectile", expectile)):
+            if not 0.0 < value < 1.0:
+                raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
+        for name, value in (("high_alpha", high_alpha), ("low_alpha", low_alpha)):
+            if not value >= 0.0:
+                raise ValueError(f"{name}: expected a value >= 0, found {value!r}")
+        if not (isinstance(rep_dim, int) and rep_dim >= 1):
+            raise ValueError(f"rep_dim: expected an integer >= 1, found {rep_dim!r}")
+        sampling = GoalSampling(
+            discount=discount,
+            subgoal_steps=subgoal_steps,
+            value_p_curgoal=value_p_curgoal,
+            value_p_trajgoal=value_p_trajgoal,
+            value_p_randomgoal=value_p_randomgoal,
+            value_geom_sample=value_geom_sample,
+            actor_p_curgoal=actor_p_curgoal,
+            actor_p_trajgoal=actor_p_trajgoal,
+            actor_p_randomgoal=actor_p_randomgoal,
+            actor_geom_sample=actor_geom_sample,
+        )
+        super().__init__(
+            policy,
+            env,
+            dataset,
+            learning_rate,
+            batch_size,
+            sampling,
+            policy_kwargs=policy_kwargs,
+            max_grad_norm=max_grad_norm,
+            dataset_kwargs=dataset_kwargs,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+        )
+        self.discount, self.tau, self.expectile = discount, tau, expectile
+        self.high_alpha, self.low_alpha = high_alpha, low_alpha
+        self.subgoal_steps, self.rep_dim, self.subgoal_space = subgoal_steps, rep_dim, subgoal_space
+        if _init_setup_model:
+            self._setup_model()
+
+    def _policy_args(self) -> dict[str, Any]:
+        return dict(rep_dim=self.rep_dim, subgoal_space=self.subgoal_space, **self.policy_kwargs)
+
+    # ---- the losses -------------------------------------------------------------------------------------
+    def compute_losses(self, batch: GoalBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """Value, high-actor and low-actor losses of one batch (SPEC section 1); every row term is ``(B,)``.
+
+        ``phi`` and the value heads are evaluated once per distinct input, in batched passes: one with gradient
+        (the value loss), the rest without.
+        """
+        p = self.policy
+        s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
+        s_k = p.scale_obs(batch.high_actor_target_observations)
+        g_value, g_low, g_high = (p.scale_goal(g) for g in (batch.value_goals, batch.low_actor_goals, batch.high_actor_goals))
+        g_target = p.scale_goal(batch.high_actor_targets)
+
+        # Value: the only pass through phi and V with gradient.
+        rep_value = p.goal_rep(s, g_value)
+        v = p.values(s, rep_value)
+        with th.no_grad():
+            obs6 = th.cat([s_next, s, s_next, s, s_k, s])
+            rep6 = p.goal_rep(obs6, th.cat([g_value, g_low, g_low, g_high, g_high, g_target]))
+            rep_next_value, rep_low, rep_next_low, rep_high, rep_k_high, rep_target = rep6.chunk(6)
+            target_v, target_next_v = p.values(
+                th.cat([s, s_next]), th.cat([rep_value.detach(), rep_next_value]), target=True
+            ).chunk(2, dim=-1)
+            # Actor advantages: mean of the two online heads.
+            v_low, v_next_low, v_high, v_k_high = (
+                p.values(th.cat([s, s_next, s, s_k]), th.cat([rep_low, rep_next_low, rep_high, rep_k_high]))
+                .mean(dim=0)
+                .chunk(4)
+            )
+            low_adv = v_next_low - v_low
+            high_adv = v_k_high - v_high
+            low_w = awr_weights(low_adv, self.low_alpha, MAX_AWR_WEIGHT)
+            high_w = awr_weights(high_adv, self.high_alpha, MAX_AWR_WEIGHT)
+            if p.subgoal_space == "rep":
+                low_subgoal, high_target = rep_low, rep_target
+            else:
+                low_subgoal, high_target = p.state_subgoal(batch.low_actor_goals), p.state_subgoal(batch.high_actor_targets)
+
+        value_loss, value_adv = ivl_value_loss(
+            v, target_v, target_next_v, batch.rewards, batch.masks, self.discount, self.expectile
+        )
+        high_loss = awr_loss(p.high_actor.log_prob(high_target, p.high_context(s, g_high)), high_w)
+        low_loss = awr_loss(p.low_actor.log_prob(batch.actions, p.low_context(s, low_subgoal)), low_w)
+
+        info = {
+            "value_loss": value_loss.detach(),
+            "high_actor_loss": high_loss.detach(),
+            "low_actor_loss": low_loss.detach(),
+            "v_mean": v.detach().mean(),
+            "v_std": v.detach().std(),
+            "value_adv_mean": value_adv.mean(),
+            "high_adv_mean": high_adv.mean(),
+            "high_adv_std": high_adv.std(),
+            "low_adv_mean": low_adv.mean(),
+            "low_adv_std": low_adv.std(),
+            **{f"high_{k}": x for k, x in weight_stats(high_w, MAX_AWR_WEIGHT).items()},
+            **{f"low_{k}": x for k, x in weight_stats(low_w, MAX_AWR_WEIGHT).items()},
+            "high_max_log_scale": p.high_actor.max_log_scale(),
+            "low_max_log_scale": p.low_actor.max_log_scale(),
+        }
+        return value_loss + high_loss + low_loss, info
+
+    def train_step(self) -> dict[str, th.Tensor]:
+        assert self.sampler is not None
+        batch = self.sampler.sample(self.batch_size)
+        loss, info = self.compute_losses(batch)
+        self._clip_and_step(loss)
+        polyak_update(list(self.policy.value.parameters()), list(self.policy.target_value.parameters()), self.tau)
+        return info
+
+    def learn(
+        self: SelfNFHIQL,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1000,
+        tb_log_name: str = "NFHIQL",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfNFHIQL:
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+

@@ -1,0 +1,290 @@
+"""The NF-HIQL policy: goal_rep, two value heads and their target, the high and low actors, hierarchical predict."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Any, Optional, Union
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import Schedule
+
+from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.flows import ConditionalRealNVP
+from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
+from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, length_normalize
+
+PolicyState = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+SUBGOAL_SPACES = ("rep", "state")
+ACTOR_HEADS = ("flow", "gaussian")
+
+
+def goal_space_dims(observation_space: spaces.Space) -> tuple[int, int]:
+    """``(obs_dim, goal_dim)`` of a goal-env Dict space; a clear error for anything else."""
+    if not isinstance(observation_space, spaces.Dict) or not {"observation", "desired_goal"} <= set(observation_space.spaces):
+        raise ValueError(
+            "observation_space: expected a Dict with 'observation' and 'desired_goal' (wrap flat envs with "
+            f"sb3_nfhiql.make_goal_env), found {observation_space}"
+        )
+    obs, goal = observation_space["observation"], observation_space["desired_goal"]
+    for key, space in (("observation", obs), ("desired_goal", goal)):
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+            raise ValueError(f"observation_space[{key!r}]: expected a 1-D Box, found {space}")
+    return obs.shape[0], goal.shape[0]
+
+
+def make_head(kind: str, dim: int, context_dim: int, kwargs: dict[str, Any]) -> ConditionalHead:
+    if kind == "flow":
+        return ConditionalRealNVP(dim, context_dim, **kwargs)
+    if kind == "gaussian":
+        return DiagGaussianHead(dim, context_dim, **kwargs)
+    raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {kind!r}")
+
+
+class NFHIQLPolicy(BasePolicy):
+    """HIQL's networks with both actors as conditional heads (RealNVP flows by default).
+
+    :param observation_space: Dict with ``observation`` and ``desired_goal`` (and optionally ``achieved_goal``)
+    :param action_space: Box action space
+    :param lr_schedule: learning-rate schedule of the single Adam optimiser
+    :param rep_dim: size of the goal representation ``phi``
+    :param subgoal_space: ``"rep"``: subgoals are ``phi(s, s_{t+k})`` (HIQL); ``"state"``: the standardised future goal view
+    :param value_hidden: hidden widths of each value head and of ``goal_rep``
+    :param value_layer_norm: LayerNorm in the value heads and ``goal_rep``
+    :param actor_head: ``"flow"`` (NF-HIQL) or ``"gaussian"`` (HIQL)
+    :param high_actor_kwargs: constructor arguments of the high-level head
+    :param low_actor_kwargs: constructor arguments of the low-level head
+    :param subgoal_update_interval: steps a sampled subgoal is held at prediction time (1 re-plans every step)
+    :param temperature: temperature of stochastic (``deterministic=False``) prediction
+    :param normalize_observations: standardise observations and goals with the dataset's statistics
+    :param optimizer_class: the optimiser
+    :param optimizer_kwargs: its arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        rep_dim: int = 10,
+        subgoal_space: str = "rep",
+        value_hidden: Sequence[int] = (512, 512, 512),
+        value_layer_norm: bool = True,
+        actor_head: str = "flow",
+        high_actor_kwargs: Optional[dict[str, Any]] = None,
+        low_actor_kwargs: Optional[dict[str, Any]] = None,
+        subgoal_update_interval: int = 1,
+        temperature: float = 1.0,
+        normalize_observations: bool = False,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: Optional[dict[str, Any]] = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=False,
+        )
+        if subgoal_space not in SUBGOAL_SPACES:
+            raise ValueError(f"subgoal_space: expected one of {SUBGOAL_SPACES}, found {subgoal_space!r}")
+        if actor_head not in ACTOR_HEADS:
+            raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
+        if not (isinstance(subgoal_update_interval, (int, np.integer)) and subgoal_update_interval >= 1):
+            raise ValueError(f"subgoal_update_interval: expected an integer >= 1, found {subgoal_update_interval!r}")
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(f"action_space: expected a Box, found {action_space}")
+        self.obs_dim, self.goal_dim = goal_space_dims(observation_space)
+        self.action_dim = int(np.prod(action_space.shape))
+        self.rep_dim, self.subgoal_space = rep_dim, subgoal_space
+        self.value_hidden, self.value_layer_norm = tuple(value_hidden), value_layer_norm
+        self.actor_head = actor_head
+        self.high_actor_kwargs = dict(high_actor_kwargs or {})
+        self.low_actor_kwargs = dict(low_actor_kwargs or {})
+        self.subgoal_update_interval = int(subgoal_update_interval)
+        self.temperature = temperature
+        self.normalize_observations = normalize_observations
+        self.subgoal_dim = rep_dim if subgoal_space == "rep" else self.goal_dim
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.goal_rep = GoalRep(self.obs_dim, self.goal_dim, self.value_hidden, self.rep_dim, self.value_layer_norm)
+        self.value = EnsembleMLP(2, self.obs_dim + self.rep_dim, self.value_hidden, 1, self.value_layer_norm)
+        self.target_value = copy.deepcopy(self.value)
+        self.target_value.requires_grad_(False)
+        high_kwargs = dict(self.high_actor_kwargs)
+        if self.actor_head == "flow" and self.subgoal_space == "rep":
+            # phi lies on a sphere, which has no finite maximum-likelihood density: noise keeps the flow from
+            # shrinking onto it (SPEC section 8).
+            high_kwargs.setdefault("noise_std", 0.05)
+        self.high_actor = make_head(self.actor_head, self.subgoal_dim, self.obs_dim + self.goal_dim, high_kwargs)
+        self.low_actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.subgoal_dim, self.low_actor_kwargs)
+        # Statistics travel with the weights (SB3 saves buffers in the state dict): prediction needs no dataset.
+        for name, dim in (("obs", self.obs_dim), ("goal", self.goal_dim)):
+            self.register_buffer(f"{name}_mean", th.zeros(dim))
+            self.register_buffer(f"{name}_std", th.ones(dim))
+        self.register_buffer("subgoal_mean", th.zeros(self.goal_dim))
+        self.register_buffer("subgoal_std", th.ones(self.goal_dim))
+        params = [p for name, p in self.named_parameters() if not name.startswith("target_value.")]
+        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    # ---- statistics and input scaling -------------------------------------------------------------------
+    @th.no_grad()
+    def set_statistics(self, dataset: GoalDataset) -> None:
+        """Store the dataset's means and standard deviations as buffers."""
+        if dataset.obs_dim != self.obs_dim or dataset.goal_dim != self.goal_dim:
+            raise ValueError(
+                f"dataset: expected obs_dim={self.obs_dim} and goal_dim={self.goal_dim} (the model's), "
+                f"found obs_dim={dataset.obs_dim} and goal_dim={dataset.goal_dim}"
+            )
+
+        def stats(x: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
+            x64 = x.astype(np.float64)
+            return th.as_tensor(x64.mean(0)), th.as_tensor(np.maximum(x64.std(0), 1e-6))
+
+        goal_mean, goal_std = stats(dataset.achieved_goals)
+        self.subgoal_mean.copy_(goal_mean)
+        self.subgoal_std.copy_(goal_std)
+        if self.normalize_observations:
+            obs_mean, obs_std = stats(dataset.observations)
+            self.obs_mean.copy_(obs_mean)
+            self.obs_std.copy_(obs_std)
+            self.goal_mean.copy_(goal_mean)
+            self.goal_std.copy_(goal_std)
+
+    def scale_obs(self, obs: th.Tensor) -> th.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
+
+    def scale_goal(self, goal: th.Tensor) -> th.Tensor:
+        return (goal - self.goal_mean) / self.goal_std
+
+    def state_subgoal(self, goal: th.Tensor) -> th.Tensor:
+        """Raw goal-space vector -> the standardised subgoal the actors see in ``subgoal_space="state"``."""
+        return (goal - self.subgoal_mean) / self.subgoal_std
+
+    # ---- networks ---------------------------------------------------------------------------------------
+    def values(self, obs: th.Tensor, rep: th.Tensor, target: bool = False) -> th.Tensor:
+        """``V_i(s, g)`` from ``[s; phi(s, g)]`` for both heads: ``(2, B)``."""
+        net = self.target_value if target else self.value
+        return net(th.cat([obs, rep], dim=-1)).squeeze(-1)
+
+    def high_context(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
+        return th.cat([obs, goal], dim=-1)
+
+    def low_context(self, obs: th.Tensor, subgoal: th.Tensor) -> th.Tensor:
+        return th.cat([obs, subgoal], dim=-1)
+
+    def flow_heads(self) -> list[ConditionalHead]:
+        return [self.high_actor, self.low_actor]
+
+    # ---- prediction -------------------------------------------------------------------------------------
+    def _as_batch(self, observation: Union[dict[str, np.ndarray], Any]) -> tuple[np.ndarray, np.ndarray, bool]:
+        if not isinstance(observation, dict):
+            raise ValueError(
+                "observation: expected a dict with 'observation' and 'desired_goal' (a goal env), "
+                f"found {type(observation).__name__}"
+            )
+        arrays = []
+        for key, dim in (("observation", self.obs_dim), ("desired_goal", self.goal_dim)):
+            if key not in observation:
+                raise ValueError(f"observation: expected key {key!r}, found keys {sorted(observation)}")
+            x = np.asarray(observation[key], dtype=np.float32)
+            if x.ndim not in (1, 2) or x.shape[-1] != dim:
+                raise ValueError(f"observation[{key!r}]: expected shape ({dim},) or (n_envs, {dim}), found {x.shape}")
+            arrays.append(x)
+        obs, goal = arrays
+        unbatched = obs.ndim == 1
+        obs, goal = np.atleast_2d(obs), np.atleast_2d(goal)
+        if len(obs) != len(goal):
+            raise ValueError(f"observation['desired_goal']: expected {len(obs)} rows, found {len(goal)}")
+        return obs, goal, unbatched
+
+    def initial_state(self, n_envs: int) -> PolicyState:
+        """Per-env ``(subgoal, steps held, goal it was planned for)``; NaN goals force a first plan."""
+        return (
+            np.zeros((n_envs, self.subgoal_dim), np.float32),
+            np.zeros(n_envs, np.int64),
+            np.full((n_envs, self.goal_dim), np.nan, np.float32),
+        )
+
+    def _sample(self, head: ConditionalHead, context: th.Tensor, deterministic: bool) -> th.Tensor:
+        if deterministic:
+            return head.deterministic(context)
+        return head.sample(context, temperature=self.temperature)
+
+    @th.no_grad()
+    def propose_subgoal(self, obs: th.Tensor, goal: th.Tensor, deterministic: bool) -> th.Tensor:
+        """``z ~ pi_h(. | s, g)``, back on the sphere of radius ``sqrt(d)`` for latent subgoals."""
+        z = self._sample(self.high_actor, self.high_context(self.scale_obs(obs), self.scale_goal(goal)), deterministic)
+        return length_normalize(z) if self.subgoal_space == "rep" else z
+
+    @th.no_grad()
+    def act(self, obs: th.Tensor, subgoal: th.Tensor, deterministic: bool) -> th.Tensor:
+        """``a ~ pi_l(. | s, z)``, clipped to the action bounds."""
+        a = self._sample(self.low_actor, self.low_context(self.scale_obs(obs), subgoal), deterministic)
+        low = th.as_tensor(self.action_space.low, device=a.device)
+        high = th.as_tensor(self.action_space.high, device=a.device)
+        return th.maximum(th.minimum(a, high), low)
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: dict[str, np.ndarray],
+        state: Optional[PolicyState] = None,
+        episode_start: Optional[np.ndarray] = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, PolicyState]:
+        """Hierarchical action: re-plan a subgoal per env when its episode starts, when it has been held for
+        ``subgoal_update_interval`` steps or when the desired goal changed; then the low-level action.
+
+        :return: actions and the next state (pass it back, as with RecurrentPPO)
+        """
+        self.set_training_mode(False)
+        obs_np, goal_np, unbatched = self._as_batch(observation)
+        n = len(obs_np)
+        if state is None:
+            state = self.initial_state(n)
+        subgoal, held, planned_for = (np.array(s, copy=True) for s in state)
+        if len(subgoal) != n:
+            raise ValueError(f"state: expected {n} rows (one per env), found {len(subgoal)}")
+        replan = (held >= self.subgoal_update_interval) | (planned_for != goal_np).any(axis=1)
+        if episode_start is not None:
+            replan |= np.asarray(episode_start, dtype=bool).reshape(n)
+        obs = th.as_tensor(obs_np, device=self.device)
+        if replan.any():
+            rows = np.flatnonzero(replan)
+            goal = th.as_tensor(goal_np[rows], device=self.device)
+            subgoal[rows] = self.propose_subgoal(obs[rows], goal, deterministic).cpu().numpy()
+            held[rows] = 0
+            planned_for[rows] = goal_np[rows]
+        held += 1
+        actions = self.act(obs, th.as_tensor(subgoal, device=self.device), deterministic).cpu().numpy()
+        actions = actions.reshape((n, *self.action_space.shape))
+        return (actions[0] if unbatched else actions), (subgoal, held, planned_for)
+
+    def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:
+        # Stateless one-step action (re-plans every call), for code that calls the policy as a module.
+        obs, goal = observation["observation"], observation["desired_goal"]
+        return self.act(obs, self.propose_subgoal(obs, goal, deterministic), deterministic)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            rep_dim=self.rep_dim,
+            subgoal_space=self.subgoal_space,
+            value_hidden=self.value_hidden,
+            value_layer_norm=self.value_layer_norm,
+            actor_head=self.actor_head,
+            high_actor_kwargs=self.high_actor_kwargs,
+            low_actor_kwargs=self.low_actor_kwargs,
+            subgoal_update_interval=self.subgoal_update_interval,
+            temperature=self.temperature,
+            normalize_observations=self.normalize_observations,
+        )
+        return data
+
+
+MultiInputPolicy = NFHIQLPolicy

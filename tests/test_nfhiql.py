@@ -1,0 +1,192 @@
+"""NFHIQL / HIQL as SB3 algorithms: learning, hierarchical predict, callbacks, save/load, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from conftest import PointGoalEnv, point_dataset
+from scipy.stats import spearmanr
+from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_nfhiql import HIQL, NFHIQL
+
+SMALL = dict(
+    value_hidden=(64, 64),
+    high_actor_kwargs=dict(n_couplings=2, hidden=(32, 32)),
+    low_actor_kwargs=dict(n_couplings=2, hidden=(32, 32)),
+)
+SMALL_GAUSSIAN = dict(value_hidden=(64, 64), high_actor_kwargs=dict(hidden=(32, 32)), low_actor_kwargs=dict(hidden=(32, 32)))
+
+
+def small_model(dataset, cls=NFHIQL, **kwargs) -> NFHIQL:
+    policy_kwargs = dict(SMALL if cls is NFHIQL else SMALL_GAUSSIAN, **kwargs.pop("policy_kwargs", {}))
+    return cls(dataset=dataset, batch_size=64, subgoal_steps=5, seed=0, policy_kwargs=policy_kwargs, **kwargs)
+
+
+def goal_obs(dataset, rows, goal_rows):
+    return {
+        "observation": dataset.observations[rows],
+        "achieved_goal": dataset.observations[rows],
+        "desired_goal": dataset.observations[goal_rows],
+    }
+
+
+@pytest.mark.parametrize("cls", [NFHIQL, HIQL])
+def test_save_load_same_deterministic_predictions(cls, small_point_dataset, tmp_path) -> None:
+    model = small_model(small_point_dataset, cls)
+    model.learn(30)
+    obs = goal_obs(small_point_dataset, np.arange(5), np.arange(40, 45))
+    before, _ = model.predict(obs, deterministic=True)
+    model.save(tmp_path / "model.zip")
+    loaded = cls.load(tmp_path / "model.zip", device="cpu")
+    after, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+    assert loaded.dataset is None, "the dataset must not travel in the zip"
+    for (name, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values()):
+        assert th.equal(a, b), name
+    # Prediction needs no dataset; continuing training reloads nothing when given one.
+    loaded.set_dataset(small_point_dataset)
+    loaded.learn(5, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 35
+
+
+def test_unbatched_and_float64_observations(small_point_dataset) -> None:
+    model = small_model(small_point_dataset)
+    obs = {k: v[0].astype(np.float64) for k, v in goal_obs(small_point_dataset, [0], [30]).items()}
+    action, state = model.predict(obs, deterministic=True)
+    assert action.shape == (2,) and action.dtype == np.float32
+    assert np.all(np.abs(action) <= 1.0)
+    assert state[0].shape == (1, model.policy.subgoal_dim)
+
+
+def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_dataset) -> None:
+    model = small_model(small_point_dataset, policy_kwargs=dict(subgoal_update_interval=3))
+    obs = goal_obs(small_point_dataset, np.arange(2), np.arange(50, 52))
+    state = None
+    subgoals = []
+    for t in range(7):
+        # Move the state so that a re-plan would give a different subgoal.
+        obs = dict(obs, observation=small_point_dataset.observations[t * 7 : t * 7 + 2])
+        _, state = model.predict(obs, state=state, episode_start=np.array([t == 0, t == 0]), deterministic=False)
+        subgoals.append(state[0].copy())
+    same = [np.array_equal(subgoals[t], subgoals[t - 1]) for t in range(1, 7)]
+    # Planned at t = 0, 3, 6: held at t = 1, 2, 4, 5.
+    assert same == [True, True, False, True, True, False]
+    # episode_start for env 1 only re-plans env 1.
+    _, new_state = model.predict(obs, state=state, episode_start=np.array([False, True]), deterministic=False)
+    assert np.array_equal(new_state[0][0], state[0][0]) and not np.array_equal(new_state[0][1], state[0][1])
+    assert new_state[1].tolist() == [2, 1]
+    # A changed desired goal re-plans too.
+    moved = dict(obs, desired_goal=obs["desired_goal"] + np.float32(0.1))
+    _, moved_state = model.predict(moved, state=new_state, deterministic=False)
+    assert moved_state[1].tolist() == [1, 1]
+
+
+def test_evaluate_policy_with_vec_env(small_point_dataset, tmp_path) -> None:
+    model = small_model(small_point_dataset)
+    model.learn(20)
+    model.save(tmp_path / "m")
+    loaded = NFHIQL.load(tmp_path / "m")
+    env = DummyVecEnv([lambda: PointGoalEnv(max_steps=20) for _ in range(4)])
+    rewards, lengths = evaluate_policy(loaded, env, n_eval_episodes=8, deterministic=True, return_episode_rewards=True)
+    assert len(rewards) == 8 and all(1 <= n <= 20 for n in lengths)
+
+
+def test_callbacks_inside_learn_without_env(small_point_dataset, tmp_path) -> None:
+    model = small_model(small_point_dataset)
+    eval_env = DummyVecEnv([lambda: PointGoalEnv(max_steps=10)])
+    eval_cb = EvalCallback(eval_env, eval_freq=10, n_eval_episodes=2, log_path=str(tmp_path), best_model_save_path=str(tmp_path), warn=False)
+    ckpt = CheckpointCallback(save_freq=15, save_path=str(tmp_path / "ckpt"))
+    model.learn(30, callback=[eval_cb, ckpt], progress_bar=True)
+    assert model.num_timesteps == 30
+    assert (tmp_path / "evaluations.npz").exists() and (tmp_path / "best_model.zip").exists()
+    assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["rl_model_15_steps.zip", "rl_model_30_steps.zip"]
+    assert np.load(tmp_path / "evaluations.npz")["timesteps"].tolist() == [10, 20, 30]
+
+
+def test_value_ranks_states_by_temporal_distance() -> None:
+    """SPEC section 4: the value must really learn (the paper authors' code trains a constant V)."""
+    th.manual_seed(0)
+    ds = point_dataset(num_episodes=40, length=101, seed=1)
+    model = NFHIQL(
+        dataset=ds,
+        batch_size=256,
+        subgoal_steps=10,
+        discount=0.95,
+        seed=0,
+        policy_kwargs=dict(value_hidden=(128, 128), **{k: v for k, v in SMALL.items() if k != "value_hidden"}),
+    )
+    model.learn(600)
+    rng = np.random.default_rng(0)
+    starts, lengths = ds.episode_starts, ds.episode_lengths
+    e = rng.integers(ds.num_episodes, size=2000)
+    t = rng.integers(0, lengths[e] - 1)
+    # Within 20 steps the walker mostly heads straight for one waypoint, so temporal distance ~ shortest path.
+    d = rng.integers(0, 20, size=2000)
+    k = np.minimum(t + d, lengths[e] - 1)
+    s = th.as_tensor(ds.observations[starts[e] + t])
+    g = th.as_tensor(ds.observations[starts[e] + k])
+    with th.no_grad():
+        v = model.policy.values(s, model.policy.goal_rep(s, g)).mean(0).numpy()
+    rho = spearmanr(v, -(k - t)).statistic
+    assert rho > 0.5, f"Spearman of V with minus the temporal distance is {rho:.3f}"
+    rho_euclid = spearmanr(v, -np.linalg.norm(s.numpy() - g.numpy(), axis=1)).statistic
+    assert rho_euclid > 0.7, f"Spearman of V with minus the distance is {rho_euclid:.3f}"
+    batch = model.sampler.sample(1024)
+    _, info = model.compute_losses(batch)
+    assert float(info["low_adv_std"]) > 1e-3 and float(info["high_adv_std"]) > 1e-2
+    assert abs(float(info["low_weight_mean"]) - 1.0) > 1e-3 or float(info["low_ess"]) < 0.99
+
+
+def test_shape_mismatch_errors(small_point_dataset) -> None:
+    model = small_model(small_point_dataset)
+    with pytest.raises(ValueError, match=r"observation\['observation'\].*\(2,\).*\(3,\)"):
+        model.predict({"observation": np.zeros(3, np.float32), "desired_goal": np.zeros(2, np.float32)})
+    with pytest.raises(ValueError, match="desired_goal"):
+        model.predict({"observation": np.zeros(2, np.float32)})
+    other = point_dataset(num_episodes=2)
+    wide = type(other)(
+        np.concatenate([other.observations, other.observations[:, :1]], 1), other.actions,
+        np.concatenate([other.observations, other.observations[:, :1]], 1), other.terminals,
+    )
+    with pytest.raises(ValueError, match="observations.*expected width 2.*found 3"):
+        model.set_dataset(wide)
+    with pytest.raises(ValueError, match="Observation spaces do not match"):
+        model.set_env(PointGoalEnv.__new__(PointGoalEnv) if False else _wide_env())
+
+
+def _wide_env():
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    env = PointGoalEnv()
+    box = spaces.Box(-np.inf, np.inf, (3,), np.float32)
+    env.observation_space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
+    return env
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(discount=1.5), "discount"),
+        (dict(expectile=1.0), "expectile"),
+        (dict(subgoal_steps=0), "subgoal_steps"),
+        (dict(batch_size=0), "batch_size"),
+        (dict(value_p_curgoal=0.5), "value_p_curgoal"),
+        (dict(tau=0.0), "tau"),
+        (dict(subgoal_space="pixels"), "subgoal_space"),
+        (dict(policy_kwargs=dict(actor_head="diffusion")), "actor_head"),
+    ],
+)
+def test_bad_arguments_are_named(kwargs, field, small_point_dataset) -> None:
+    with pytest.raises(ValueError, match=field):
+        NFHIQL(dataset=small_point_dataset, **kwargs)
+
+
+def test_learn_without_dataset_is_a_clear_error() -> None:
+    model = NFHIQL(env=PointGoalEnv())
+    with pytest.raises(ValueError, match="dataset"):
+        model.learn(1)
