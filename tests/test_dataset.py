@@ -659,7 +659,7 @@ def scratch(tmp_path_factory):
     return tmp_path_factory.mktemp("hypothesis")
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=50, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(arrays=well_formed(), kind=st.sampled_from(CORRUPTIONS))
 def test_property_malformed_arrays_raise(scratch, arrays, kind):
     obs, act, term, seed = arrays
@@ -674,7 +674,7 @@ def test_property_malformed_arrays_raise(scratch, arrays, kind):
         load_dataset(path)
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=50, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(arrays=well_formed(), fraction=st.floats(0.01, 1.0))
 def test_property_well_formed_arrays_load(scratch, arrays, fraction):
     obs, act, term, seed = arrays

@@ -177,7 +177,7 @@ def _load_source(source: PathLike, split: str, kwargs: dict[str, Any]) -> GoalDa
 
 def _builtin_datasets() -> tuple[Any, set[str], Optional[str]]:
     """``(module, names, None)``, or ``(None, empty set, why)`` when the built-in datasets are unavailable."""
-    # Imported lazily: that module pulls in simulators, and only names need it.
+    # Imported lazily: generating data may need simulators, and only dataset names need this module.
     try:
         module = importlib.import_module("sb3_nfhiql.datasets")
         names = set(module.BUILTIN_DATASETS)
