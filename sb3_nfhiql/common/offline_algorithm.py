@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import sys
 import pathlib
 import tempfile
 import time
@@ -224,7 +225,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self: SelfOffline,
         total_timesteps: int,
         callback: MaybeCallback = None,
-        log_interval: int = 1000,
+        log_interval: Optional[int] = 1000,
         tb_log_name: str = "run",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
@@ -233,7 +234,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
 
         :param total_timesteps: gradient steps
         :param callback: SB3 callback(s); ``on_step`` runs after every gradient step
-        :param log_interval: gradient steps between log dumps (and non-finite checks)
+        :param log_interval: gradient steps between log dumps and non-finite checks (None: only at the end)
         :param tb_log_name: TensorBoard run name
         :param reset_num_timesteps: start the count at 0 (False continues it, with the optimiser state)
         :param progress_bar: show a progress bar of gradient steps
@@ -244,8 +245,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             self.set_dataset(self.dataset_source)
         if not (isinstance(total_timesteps, (int, np.integer)) and total_timesteps >= 0):
             raise ValueError(f"total_timesteps: expected an integer >= 0, found {total_timesteps!r}")
+        if log_interval is None:  # rl-zoo's way of turning logging off
+            log_interval = sys.maxsize
         if not (isinstance(log_interval, (int, np.integer)) and log_interval >= 1):
-            raise ValueError(f"log_interval: expected an integer >= 1, found {log_interval!r}")
+            raise ValueError(f"log_interval: expected an integer >= 1 or None, found {log_interval!r}")
         # Named as in SB3 so that callbacks reading locals()["total_timesteps"] see the final count.
         total_timesteps, callback = self._setup_offline_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar

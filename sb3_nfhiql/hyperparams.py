@@ -1,0 +1,150 @@
+"""rl-zoo-style hyperparameter files: env-id keys (and ``default``), evaluated ``policy_kwargs``, checked keys."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import os
+import pathlib
+from typing import Any, Optional, Union
+
+import torch as th
+import yaml
+from torch import nn
+
+# Keys a YAML entry may hold besides the algorithm's constructor arguments.
+RESERVED_KEYS = (
+    "n_timesteps", "policy", "policy_kwargs", "env_kwargs", "dataset", "dataset_kwargs", "n_envs", "eval_episodes",
+)
+# Constructor arguments that the command line owns.
+CLI_OWNED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")
+CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "zoo_configs"
+
+
+class HyperparamsError(ValueError):
+    """A hyperparameter file or entry that cannot be used."""
+
+
+@dataclasses.dataclass
+class Hyperparams:
+    """One resolved entry.
+
+    :param entry: the YAML key it came from
+    :param n_timesteps: gradient steps
+    :param policy: policy alias
+    :param algo_kwargs: the other constructor arguments, ``policy_kwargs`` evaluated
+    :param env_kwargs: arguments of the goal env (training and evaluation)
+    :param dataset: dataset path or name (None: the built-in dataset named after the env)
+    :param raw: the entry as written, for ``config.yml``
+    """
+
+    entry: str
+    n_timesteps: int
+    policy: str
+    algo_kwargs: dict[str, Any]
+    env_kwargs: dict[str, Any]
+    dataset: Optional[str]
+    raw: dict[str, Any]
+
+
+def eval_policy_kwargs(text: Union[str, dict[str, Any]], where: str = "policy_kwargs") -> dict[str, Any]:
+    """Evaluate a ``policy_kwargs`` string as rl-zoo does (``dict(...)`` with ``nn`` and ``th`` in scope)."""
+    if isinstance(text, dict):
+        return text
+    try:
+        value = eval(text, {"__builtins__": {"dict": dict, "list": list, "tuple": tuple}, "nn": nn, "th": th})
+    except Exception as e:  # noqa: BLE001 - any failure is the user's string
+        raise HyperparamsError(f"{where}: expected a Python expression such as \"dict(...)\", found {text!r} ({e})") from e
+    if not isinstance(value, dict):
+        raise HyperparamsError(f"{where}: expected an expression giving a dict, found {text!r} -> {type(value).__name__}")
+    return value
+
+
+def parse_overrides(items: Optional[list[str]]) -> dict[str, Any]:
+    """``-params key:value`` pairs; values are Python literals (as rl-zoo's StoreDict), else strings."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if ":" not in item:
+            raise HyperparamsError(f"-params: expected key:value, found {item!r}")
+        key, value = item.split(":", 1)
+        try:
+            out[key] = eval(value, {"__builtins__": {"dict": dict, "True": True, "False": False, "None": None}, "nn": nn})
+        except Exception:  # noqa: BLE001 - plain strings such as a path
+            out[key] = value
+    return out
+
+
+def constructor_keys(algo_cls: type) -> set[str]:
+    return {name for name in inspect.signature(algo_cls.__init__).parameters if name not in CLI_OWNED}
+
+
+def read_hyperparams(
+    path: Union[str, os.PathLike],
+    env_id: str,
+    algo_cls: type,
+    preset: Optional[str] = "reference",
+    overrides: Optional[dict[str, Any]] = None,
+) -> Hyperparams:
+    """Resolve the entry for ``env_id`` (``ENV@PRESET`` for another preset, e.g. ``ENV@cpu``), merged over ``default``.
+
+    :param path: the YAML file
+    :param env_id: the env / dataset name
+    :param algo_cls: the algorithm, whose constructor decides which keys are allowed
+    :param preset: ``"reference"`` (the reference sizes), ``"cpu"`` (sized for a 2-core CPU), ``"authors"``, ...
+    :param overrides: ``-params`` values, applied last
+    """
+    path = pathlib.Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"-conf: expected an existing YAML file, found no file at {str(path)!r}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise HyperparamsError(f"{path}: expected valid YAML, found a parse error: {e}") from e
+    if not isinstance(data, dict):
+        raise HyperparamsError(f"{path}: expected a mapping of env ids to entries, found {type(data).__name__}")
+    key = env_id if preset in (None, "", "reference") else f"{env_id}@{preset}"
+    known = sorted(k for k in data if isinstance(k, str))
+    if key != env_id and key not in data:
+        raise HyperparamsError(f"{path}: expected an entry {key!r} for preset {preset!r}, found only {known}")
+    if key not in data and "default" not in data:
+        raise HyperparamsError(f"{path}: expected an entry {key!r} or 'default', found only {known}")
+    # A preset entry (ENV@cpu) only lists what differs from the env's entry, which lists what differs from default.
+    entry: dict[str, Any] = {}
+    for part in dict.fromkeys(("default", env_id, key)):
+        value = data.get(part) or {}
+        if not isinstance(value, dict):
+            raise HyperparamsError(f"{path}[{part!r}]: expected a mapping, found {type(value).__name__}")
+        entry.update(value)
+    entry.update(overrides or {})
+    allowed = constructor_keys(algo_cls) | set(RESERVED_KEYS)
+    unknown = sorted(set(entry) - allowed)
+    if unknown:
+        raise HyperparamsError(
+            f"{path}[{key!r}]: unknown key(s) {unknown} for {algo_cls.__name__}; expected some of {sorted(allowed)}"
+        )
+    algo_kwargs = {k: v for k, v in entry.items() if k not in RESERVED_KEYS}
+    if "policy_kwargs" in entry:
+        algo_kwargs["policy_kwargs"] = eval_policy_kwargs(entry["policy_kwargs"], f"{path}[{key!r}].policy_kwargs")
+    if "dataset_kwargs" in entry:
+        algo_kwargs["dataset_kwargs"] = dict(entry["dataset_kwargs"])
+    n_timesteps = entry.get("n_timesteps", 1_000_000)
+    if not (isinstance(n_timesteps, (int, float)) and n_timesteps >= 1):
+        raise HyperparamsError(f"{path}[{key!r}].n_timesteps: expected a number >= 1, found {n_timesteps!r}")
+    return Hyperparams(
+        entry=key if key in data else "default",
+        n_timesteps=int(n_timesteps),
+        policy=entry.get("policy", "MultiInputPolicy"),
+        algo_kwargs=algo_kwargs,
+        env_kwargs=dict(entry.get("env_kwargs") or {}),
+        dataset=entry.get("dataset"),
+        raw=entry,
+    )
+
+
+def default_config_path(algo: str) -> pathlib.Path:
+    """``zoo_configs/<algo>.yml`` beside the package (a source checkout) or inside it (an installed wheel)."""
+    for folder in (CONFIG_DIR, pathlib.Path(__file__).resolve().parent / "zoo_configs"):
+        candidate = folder / f"{algo}.yml"
+        if candidate.exists():
+            return candidate
+    return CONFIG_DIR / f"{algo}.yml"

@@ -1,0 +1,116 @@
+"""The command line: a short training run on a tiny generated dataset, rl-zoo's layout, enjoy, plot; YAML checks."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+
+from sb3_nfhiql.algos import ALGO_PATHS, get_algo
+from sb3_nfhiql.cli import main
+from sb3_nfhiql.hyperparams import HyperparamsError, read_hyperparams
+
+ENV = "pointmaze-medium-navigate-v0"
+TINY = 'policy_kwargs:dict(value_hidden=(32, 32), high_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)), low_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)))'
+CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "zoo_configs"
+
+
+@pytest.fixture()
+def data_dir(tmp_path, monkeypatch) -> pathlib.Path:
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
+    return tmp_path / "data"
+
+
+def test_train_writes_zoo_layout_then_enjoy_and_plot(tmp_path, data_dir, capsys) -> None:
+    logs = tmp_path / "logs"
+    args = [
+        "train", "--algo", "nfhiql", "--env", ENV, "-n", "60", "--dataset-episodes", "3", "--eval-freq", "30",
+        "--eval-episodes", "1", "--save-freq", "30", "-f", str(logs), "--eval-env-kwargs", "max_episode_steps:20",
+        "--threads", "1", "--no-progress", "-params", "batch_size:32", TINY,
+    ]
+    assert main(args) == 0
+    run = logs / "nfhiql" / f"{ENV}_1"
+    for name in (f"{ENV}.zip", "best_model.zip", "rl_model_30_steps.zip", "rl_model_60_steps.zip", "evaluations.npz",
+                 "progress.csv", "learning_curve.png", "summary.json", f"{ENV}/config.yml", f"{ENV}/args.yml"):
+        assert (run / name).exists(), name
+    evaluations = np.load(run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [30, 60]
+    assert evaluations["successes"].shape == (2, 5)  # 5 tasks x 1 episode
+    config = yaml.safe_load((run / ENV / "config.yml").read_text())
+    assert config["batch_size"] == 32 and config["entry"] == ENV
+    assert "Final evaluation" in capsys.readouterr().out
+
+    model = get_algo("nfhiql").load(run / f"{ENV}.zip")
+    assert model.num_timesteps == 60 and model.batch_size == 32
+
+    # A second run gets the next number.
+    second = list(args)
+    second[second.index("-n") + 1] = "5"
+    second[second.index("--eval-freq") + 1] = "5"
+    assert main([*second, "--no-final-eval"]) == 0
+    assert (logs / "nfhiql" / f"{ENV}_2" / f"{ENV}.zip").exists()
+
+    assert main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--exp-id", "1", "--load-best",
+                 "--eval-episodes", "1", "--eval-env-kwargs", "max_episode_steps:10"]) == 0
+    assert "overall" in capsys.readouterr().out
+    assert main(["plot", str(run), str(logs / "nfhiql" / f"{ENV}_2"), "-o", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+def test_every_yaml_entry_builds_a_model(algo, small_point_dataset) -> None:
+    path = CONFIGS / f"{algo}.yml"
+    if not path.exists():
+        pytest.skip(f"no {path.name}")
+    data = yaml.safe_load(path.read_text())
+    cls = get_algo(algo)
+    for key in data:
+        if key == "default":
+            continue
+        env_id, _, preset = key.partition("@")
+        hp = read_hyperparams(path, env_id, cls, preset or "reference")
+        assert hp.n_timesteps >= 1
+        kwargs = dict(hp.algo_kwargs)
+        kwargs.pop("dataset_kwargs", None)
+        # Build with the entry's every setting on 2-D point data (spaces come from the dataset).
+        model = cls(hp.policy, dataset=small_point_dataset, **kwargs)
+        assert model.policy is not None, key
+
+
+def _write(tmp_path, text: str) -> pathlib.Path:
+    path = tmp_path / "conf.yml"
+    path.write_text(text)
+    return path
+
+
+def test_unknown_yaml_key_is_named(tmp_path) -> None:
+    path = _write(tmp_path, f"{ENV}:\n  batch_size: 64\n  bacth_size: 32\n")
+    with pytest.raises(HyperparamsError, match="bacth_size"):
+        read_hyperparams(path, ENV, get_algo("nfhiql"))
+
+
+def test_bad_policy_kwargs_string_is_named(tmp_path) -> None:
+    path = _write(tmp_path, f'{ENV}:\n  policy_kwargs: "dict(value_hidden=(64, 64)"\n')
+    with pytest.raises(HyperparamsError, match="policy_kwargs"):
+        read_hyperparams(path, ENV, get_algo("nfhiql"))
+
+
+def test_missing_entry_and_preset_are_named(tmp_path) -> None:
+    path = _write(tmp_path, f"{ENV}:\n  batch_size: 64\n")
+    with pytest.raises(HyperparamsError, match="other-env"):
+        read_hyperparams(path, "other-env", get_algo("nfhiql"))
+    with pytest.raises(HyperparamsError, match="@cpu"):
+        read_hyperparams(path, ENV, get_algo("nfhiql"), preset="cpu")
+
+
+def test_preset_merges_over_env_over_default(tmp_path) -> None:
+    path = _write(tmp_path, f"default:\n  batch_size: 8\n  discount: 0.9\n{ENV}:\n  batch_size: 64\n  tau: 0.01\n{ENV}@cpu:\n  tau: 0.02\n")
+    hp = read_hyperparams(path, ENV, get_algo("nfhiql"), preset="cpu", overrides={"discount": 0.95})
+    assert hp.algo_kwargs == {"batch_size": 64, "tau": 0.02, "discount": 0.95}
+
+
+def test_unknown_algorithm_is_named() -> None:
+    with pytest.raises(ValueError, match="algo.*'ppo'"):
+        get_algo("ppo")

@@ -1,0 +1,51 @@
+# NF-HIQL hyperparameters, in rl-zoo's format (env-id keys merged over `default`; ENV@PRESET entries
+# list only what differs from ENV).
+# Reference entries: OGBench's HIQL settings (impls/agents/hiql.py, SPEC section 2) with both actors replaced by
+# conditional RealNVP flows (our defaults: 4 affine couplings of 2x256, chosen in benchmarks/RESULTS.md).
+# ENV@cpu: sized for a 2-core CPU (the main job `sb3-nfhiql train` uses pointmaze-medium-navigate-v0@cpu).
+# ENV@authors: the paper authors' own JAX settings (SPEC section 2, last paragraph), offered for comparison.
+
+default:
+  n_timesteps: 1000000
+  policy: MultiInputPolicy
+  learning_rate: 0.0003
+  batch_size: 1024
+  discount: 0.99
+  tau: 0.005
+  expectile: 0.7
+  high_alpha: 3.0
+  low_alpha: 3.0
+  rep_dim: 10
+  subgoal_space: rep
+  value_p_curgoal: 0.2
+  value_p_trajgoal: 0.5
+  value_p_randomgoal: 0.3
+  actor_p_curgoal: 0.0
+  actor_p_trajgoal: 1.0
+  actor_p_randomgoal: 0.0
+  eval_episodes: 50
+  policy_kwargs: "dict(value_hidden=(512, 512, 512), high_actor_kwargs=dict(n_couplings=4, hidden=(256, 256)), low_actor_kwargs=dict(n_couplings=4, hidden=(256, 256)))"
+
+pointmaze-medium-navigate-v0:
+  subgoal_steps: 25
+
+pointmaze-large-navigate-v0:
+  subgoal_steps: 25
+
+antmaze-medium-navigate-v0:
+  subgoal_steps: 25
+
+antmaze-large-navigate-v0:
+  subgoal_steps: 25
+
+antsoccer-medium-navigate-v0:
+  subgoal_steps: 25
+
+antsoccer-arena-navigate-v0:
+  subgoal_steps: 25
+
+cube-single-play-v0:
+  subgoal_steps: 10
+
+scene-play-v0:
+  subgoal_steps: 10
