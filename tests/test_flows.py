@@ -65,7 +65,8 @@ def test_log_prob_is_change_of_variables_with_autograd_jacobian(case: dict) -> N
         assert torch.allclose(inv_log_det[i], log_abs_det, atol=1e-6)
         assert torch.allclose(log_prob[i], std_normal(u[i]) + log_abs_det, atol=1e-6)
         fwd_jac = torch.autograd.functional.jacobian(lambda ui: flow.forward_transform(ui[None], ci)[0][0], u[i])
-        assert torch.allclose(flow.forward_transform(u[i : i + 1], ci)[1][0], torch.linalg.slogdet(fwd_jac).logabsdet, atol=1e-6)
+        fwd_log_det = flow.forward_transform(u[i : i + 1], ci)[1][0]
+        assert torch.allclose(fwd_log_det, torch.linalg.slogdet(fwd_jac).logabsdet, atol=1e-6)
     # both directions invert each other
     assert torch.allclose(flow.forward_transform(u, context)[0], x, atol=1e-9)
     u2 = torch.randn(5, dim, dtype=torch.float64)
@@ -80,7 +81,8 @@ def test_single_coupling_matches_closed_form_gaussian() -> None:
     flow = ConditionalRealNVP(2, 1, n_couplings=1, hidden=(), log_scale_bound=2.0).double()
     (layer,) = flow.transforms[0].net
     with torch.no_grad():
-        layer.weight.copy_(torch.tensor([[0.7, -1.2], [0.4, 0.9]], dtype=torch.float64))  # rows: shift, raw log-scale; cols: x1, c
+        # rows: shift, raw log-scale; columns: x1, c
+        layer.weight.copy_(torch.tensor([[0.7, -1.2], [0.4, 0.9]], dtype=torch.float64))
         layer.bias.copy_(torch.tensor([0.3, -0.5], dtype=torch.float64))
     rng = np.random.default_rng(0)
     x = rng.normal(size=(64, 2)) * 1.5
@@ -325,7 +327,10 @@ def test_gaussian_best_of_n_prefers_the_centre() -> None:
 # --- noise, state, dtype, device --------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "make",
-    [lambda **kw: ConditionalRealNVP(3, 2, hidden=(16,), **kw), lambda **kw: DiagGaussianHead(3, 2, hidden=(16,), **kw)],
+    [
+        lambda **kw: ConditionalRealNVP(3, 2, hidden=(16,), **kw),
+        lambda **kw: DiagGaussianHead(3, 2, hidden=(16,), **kw),
+    ],
     ids=["flow", "gaussian"],
 )
 def test_noise_std_only_in_training_mode(make) -> None:

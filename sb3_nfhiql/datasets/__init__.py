@@ -1,0 +1,32 @@
+"""Built-in datasets: OGBench-format generators, a Minari PointMaze generator, and the cache of generated files."""
+
+from sb3_nfhiql.datasets.cache import (
+    BUILTIN_DATASETS,
+    DATA_DIR_ENV_VAR,
+    builtin_dataset_filename,
+    builtin_dataset_path,
+    default_cache_dir,
+)
+from sb3_nfhiql.datasets.generators import (
+    collect_episodes,
+    generate_dataset,
+    generate_manipspace_dataset,
+    generate_pointmaze_dataset,
+    save_npz_atomic,
+)
+from sb3_nfhiql.datasets.minari_generator import default_minari_dataset_id, generate_minari_pointmaze
+
+__all__ = [
+    "BUILTIN_DATASETS",
+    "DATA_DIR_ENV_VAR",
+    "builtin_dataset_filename",
+    "builtin_dataset_path",
+    "collect_episodes",
+    "default_cache_dir",
+    "default_minari_dataset_id",
+    "generate_dataset",
+    "generate_manipspace_dataset",
+    "generate_minari_pointmaze",
+    "generate_pointmaze_dataset",
+    "save_npz_atomic",
+]

@@ -1,0 +1,48 @@
+"""Goal-conditioned environments (OGBench, gymnasium-robotics mazes) with a common Dict interface.
+
+Importing this package registers ``sb3_nfhiql/<id>`` gymnasium ids (see :mod:`sb3_nfhiql.envs.goal_env`), so
+rl-zoo3 can use them with ``--gym-packages sb3_nfhiql.envs``.
+"""
+
+from sb3_nfhiql.envs.goal_env import (
+    GOAL_ENV_TIME_LIMITS,
+    NAMESPACE,
+    GoalEnvFactory,
+    OGBenchGoalEnv,
+    RoboticsMazeGoalEnv,
+    TaskSchedule,
+    dataset_name_to_env_id,
+    goal_env_time_limit,
+    is_ogbench_id,
+    is_robotics_maze_id,
+    make_goal_env,
+    make_goal_vec_env,
+    register_goal_envs,
+    registered_goal_env_ids,
+    robotics_maze_tasks,
+)
+from sb3_nfhiql.envs.maze_oracle import MazeOracle, MazeOraclePolicy, RandomPolicy, bfs_distances
+
+register_goal_envs()
+
+__all__ = [
+    "GOAL_ENV_TIME_LIMITS",
+    "NAMESPACE",
+    "GoalEnvFactory",
+    "MazeOracle",
+    "MazeOraclePolicy",
+    "OGBenchGoalEnv",
+    "RandomPolicy",
+    "RoboticsMazeGoalEnv",
+    "TaskSchedule",
+    "bfs_distances",
+    "dataset_name_to_env_id",
+    "goal_env_time_limit",
+    "is_ogbench_id",
+    "is_robotics_maze_id",
+    "make_goal_env",
+    "make_goal_vec_env",
+    "register_goal_envs",
+    "registered_goal_env_ids",
+    "robotics_maze_tasks",
+]

@@ -1,0 +1,120 @@
+"""GCBC: flat goal-conditioned behaviour cloning (OGBench's ``gcbc``), the floor of the baselines."""
+
+from __future__ import annotations
+
+import os
+from typing import Any, ClassVar, Optional, TypeVar, Union
+
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+
+from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
+from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.gcbc.policies import GCBCPolicy
+
+SelfGCBC = TypeVar("SelfGCBC", bound="GCBC")
+
+# Flat methods have no subgoals; the sampler still wants a horizon for the (unused) subgoal fields.
+FLAT_SUBGOAL_STEPS = 1
+
+
+class GCBC(OfflineGoalAlgorithm):
+    """Goal-conditioned behaviour cloning: maximise ``log pi(a_t | s_t, g)`` for goals ``g`` relabelled from the
+    rest of the trajectory (by default uniformly, as OGBench).
+
+    :param policy: ``"MultiInputPolicy"`` or a policy class
+    :param env: optional goal env with Dict observations; training needs none
+    :param dataset: a :class:`GoalDataset`, a path or a built-in dataset name (see :func:`sb3_nfhiql.load_dataset`)
+    :param learning_rate: Adam's learning rate
+    :param batch_size: transitions per gradient step
+    :param discount: success probability ``1 - discount`` of geometric goal offsets (only with ``actor_geom_sample``)
+    :param actor_p_curgoal: share of goals equal to the current state
+    :param actor_p_trajgoal: share of goals from the same trajectory
+    :param actor_p_randomgoal: share of goals from the whole dataset
+    :param actor_geom_sample: geometric (True) or uniform trajectory goals
+    :param max_grad_norm: clip the global gradient norm (None: off)
+    :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
+    :param policy_kwargs: ``actor_head`` (``"gaussian"`` or ``"flow"``), ``actor_kwargs``, ... (see :class:`GCBCPolicy`)
+    :param tensorboard_log: TensorBoard folder
+    :param verbose: 0 silent, 1 info
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param seed: seed of everything random
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCBCPolicy}
+    policy: GCBCPolicy
+
+    def __init__(
+        self,
+        policy: Union[str, type[GCBCPolicy]] = "MultiInputPolicy",
+        env: Optional[Union[GymEnv, str]] = None,
+        dataset: Union[str, os.PathLike, GoalDataset, None] = None,
+        learning_rate: Union[float, Schedule] = 3e-4,
+        batch_size: int = 1024,
+        discount: float = 0.99,
+        actor_p_curgoal: float = 0.0,
+        actor_p_trajgoal: float = 1.0,
+        actor_p_randomgoal: float = 0.0,
+        actor_geom_sample: bool = False,
+        max_grad_norm: Optional[float] = None,
+        dataset_kwargs: Optional[dict[str, Any]] = None,
+        policy_kwargs: Optional[dict[str, Any]] = None,
+        tensorboard_log: Optional[str] = None,
+        verbose: int = 0,
+        device: Union[th.device, str] = "auto",
+        seed: Optional[int] = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        sampling = GoalSampling(
+            discount=discount,
+            subgoal_steps=FLAT_SUBGOAL_STEPS,
+            actor_p_curgoal=actor_p_curgoal,
+            actor_p_trajgoal=actor_p_trajgoal,
+            actor_p_randomgoal=actor_p_randomgoal,
+            actor_geom_sample=actor_geom_sample,
+        )
+        super().__init__(
+            policy,
+            env,
+            dataset,
+            learning_rate,
+            batch_size,
+            sampling,
+            policy_kwargs=policy_kwargs,
+            max_grad_norm=max_grad_norm,
+            dataset_kwargs=dataset_kwargs,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+        )
+        self.discount = discount
+        if _init_setup_model:
+            self._setup_model()
+
+    def compute_losses(self, batch: GoalBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """``L = -mean(log pi(a_t | s_t, g))`` with ``g = batch.high_actor_goals`` (the actor goals)."""
+        p = self.policy
+        context = p.actor_context(p.scale_obs(batch.observations), p.scale_goal(batch.high_actor_goals))
+        actor_loss = -p.actor.log_prob(batch.actions, context).mean()
+        info = {"actor_loss": actor_loss.detach(), "actor_max_log_scale": p.actor.max_log_scale()}
+        return actor_loss, info
+
+    def train_step(self) -> dict[str, th.Tensor]:
+        assert self.sampler is not None
+        loss, info = self.compute_losses(self.sampler.sample(self.batch_size))
+        self._clip_and_step(loss)
+        return info
+
+    def learn(
+        self: SelfGCBC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1000,
+        tb_log_name: str = "GCBC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfGCBC:
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)

@@ -1,0 +1,183 @@
+"""GCIQL: flat goal-conditioned IQL (OGBench's ``gciql``) with an advantage-weighted (AWR) actor."""
+
+from __future__ import annotations
+
+import os
+from typing import Any, ClassVar, Optional, TypeVar, Union
+
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+
+from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
+from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.losses import awr_loss, awr_weights, expectile_weight, weight_stats
+from sb3_nfhiql.common.networks import polyak_update
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.gcbc.gcbc import FLAT_SUBGOAL_STEPS
+from sb3_nfhiql.gciql.policies import GCIQLPolicy
+
+SelfGCIQL = TypeVar("SelfGCIQL", bound="GCIQL")
+
+MAX_AWR_WEIGHT = 100.0
+
+
+class GCIQL(OfflineGoalAlgorithm):
+    """Goal-conditioned IQL with a flat actor (and, with a flow head, the paper's NF-GCIQL).
+
+    - value: ``L_V = mean(|tau - 1(q - V < 0)| * (q - V(s, g))^2)``, ``q = min_i Q_target_i(s, a, g)``;
+    - critic: ``L_Q = sum_i mean((Q_i(s, a, g) - (r + gamma * mask * V(s', g)))^2)``;
+    - actor: ``L_pi = -mean(w * log pi(a | s, g_a))``, ``w = min(exp(alpha * (min_i Q_i(s, a, g_a) - V(s, g_a))), 100)``
+      (online critic, no gradient; ``g_a`` are the actor goals).
+
+    OGBench's ``gciql`` uses expectile 0.9 and a DDPG+BC actor; this class follows the paper's NF-GCIQL (AWR actor)
+    and the package's expectile default 0.7 (pass ``expectile=0.9`` for OGBench's value).
+
+    :param policy: ``"MultiInputPolicy"`` or a policy class
+    :param env: optional goal env with Dict observations; training needs none
+    :param dataset: a :class:`GoalDataset`, a path or a built-in dataset name (see :func:`sb3_nfhiql.load_dataset`)
+    :param learning_rate: Adam's learning rate
+    :param batch_size: transitions per gradient step
+    :param discount: ``gamma``
+    :param tau: Polyak rate of the target critic
+    :param expectile: ``tau`` of expectile regression (0.5 is mean regression)
+    :param alpha: AWR inverse temperature of the actor
+    :param value_p_curgoal: share of value goals equal to the current state
+    :param value_p_trajgoal: share of value goals from the same trajectory (geometric offset)
+    :param value_p_randomgoal: share of value goals drawn from the whole dataset
+    :param value_geom_sample: geometric (True) or uniform trajectory value goals
+    :param actor_p_curgoal: share of actor goals equal to the current state
+    :param actor_p_trajgoal: share of actor goals from the same trajectory
+    :param actor_p_randomgoal: share of actor goals from the whole dataset
+    :param actor_geom_sample: geometric (True) or uniform trajectory actor goals
+    :param max_grad_norm: clip the global gradient norm (None: off)
+    :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
+    :param policy_kwargs: network sizes, ``actor_head``, ``actor_kwargs``, ... (see :class:`GCIQLPolicy`)
+    :param tensorboard_log: TensorBoard folder
+    :param verbose: 0 silent, 1 info
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param seed: seed of everything random
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCIQLPolicy}
+    policy: GCIQLPolicy
+
+    def __init__(
+        self,
+        policy: Union[str, type[GCIQLPolicy]] = "MultiInputPolicy",
+        env: Optional[Union[GymEnv, str]] = None,
+        dataset: Union[str, os.PathLike, GoalDataset, None] = None,
+        learning_rate: Union[float, Schedule] = 3e-4,
+        batch_size: int = 1024,
+        discount: float = 0.99,
+        tau: float = 0.005,
+        expectile: float = 0.7,
+        alpha: float = 3.0,
+        value_p_curgoal: float = 0.2,
+        value_p_trajgoal: float = 0.5,
+        value_p_randomgoal: float = 0.3,
+        value_geom_sample: bool = True,
+        actor_p_curgoal: float = 0.0,
+        actor_p_trajgoal: float = 1.0,
+        actor_p_randomgoal: float = 0.0,
+        actor_geom_sample: bool = False,
+        max_grad_norm: Optional[float] = None,
+        dataset_kwargs: Optional[dict[str, Any]] = None,
+        policy_kwargs: Optional[dict[str, Any]] = None,
+        tensorboard_log: Optional[str] = None,
+        verbose: int = 0,
+        device: Union[th.device, str] = "auto",
+        seed: Optional[int] = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        for name, value in (("tau", tau), ("expectile", expectile)):
+            if not 0.0 < value < 1.0:
+                raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
+        if not alpha >= 0.0:
+            raise ValueError(f"alpha: expected a value >= 0, found {alpha!r}")
+        sampling = GoalSampling(
+            discount=discount,
+            subgoal_steps=FLAT_SUBGOAL_STEPS,
+            value_p_curgoal=value_p_curgoal,
+            value_p_trajgoal=value_p_trajgoal,
+            value_p_randomgoal=value_p_randomgoal,
+            value_geom_sample=value_geom_sample,
+            actor_p_curgoal=actor_p_curgoal,
+            actor_p_trajgoal=actor_p_trajgoal,
+            actor_p_randomgoal=actor_p_randomgoal,
+            actor_geom_sample=actor_geom_sample,
+        )
+        super().__init__(
+            policy,
+            env,
+            dataset,
+            learning_rate,
+            batch_size,
+            sampling,
+            policy_kwargs=policy_kwargs,
+            max_grad_norm=max_grad_norm,
+            dataset_kwargs=dataset_kwargs,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+        )
+        self.discount, self.tau, self.expectile, self.alpha = discount, tau, expectile, alpha
+        if _init_setup_model:
+            self._setup_model()
+
+    # ---- the losses -------------------------------------------------------------------------------------
+    def compute_losses(self, batch: GoalBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """Value, critic and actor losses of one batch; every row term is ``(B,)`` (or ``(2, B)`` per head)."""
+        p = self.policy
+        s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
+        g_value, g_actor = p.scale_goal(batch.value_goals), p.scale_goal(batch.high_actor_goals)
+        a = batch.actions
+
+        with th.no_grad():
+            target_q = p.q_values(s, a, g_value, target=True).min(dim=0).values
+            next_v, v_actor = p.values(th.cat([s_next, s]), th.cat([g_value, g_actor])).chunk(2)
+            q_backup = batch.rewards + self.discount * batch.masks * next_v
+            # Actor advantages: the online critic, as OGBench's gciql.
+            q_actor = p.q_values(s, a, g_actor).min(dim=0).values
+            adv = q_actor - v_actor
+            weights = awr_weights(adv, self.alpha, MAX_AWR_WEIGHT)
+
+        v = p.values(s, g_value)
+        value_diff = target_q - v
+        value_loss = (expectile_weight(value_diff, self.expectile) * value_diff.square()).mean()
+        q = p.q_values(s, a, g_value)
+        critic_loss = (q - q_backup).square().mean(dim=-1).sum()
+        actor_loss = awr_loss(p.actor.log_prob(a, p.actor_context(s, g_actor)), weights)
+
+        info = {
+            "value_loss": value_loss.detach(),
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "v_mean": v.detach().mean(),
+            "v_std": v.detach().std(),
+            "q_mean": q.detach().mean(),
+            "adv_mean": adv.mean(),
+            "adv_std": adv.std(),
+            **weight_stats(weights, MAX_AWR_WEIGHT),
+            "actor_max_log_scale": p.actor.max_log_scale(),
+        }
+        return value_loss + critic_loss + actor_loss, info
+
+    def train_step(self) -> dict[str, th.Tensor]:
+        assert self.sampler is not None
+        loss, info = self.compute_losses(self.sampler.sample(self.batch_size))
+        self._clip_and_step(loss)
+        polyak_update(list(self.policy.critic.parameters()), list(self.policy.target_critic.parameters()), self.tau)
+        return info
+
+    def learn(
+        self: SelfGCIQL,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1000,
+        tb_log_name: str = "GCIQL",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfGCIQL:
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)

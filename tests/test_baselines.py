@@ -1,0 +1,211 @@
+"""The flat baselines GCIQL, NF-GCIQL and GCBC: learning, stateless predict, save/load, evaluation, errors,
+and that they learn what they should (V ranks goals by distance, GCBC heads for the goal)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from conftest import PointGoalEnv, point_dataset
+from scipy.stats import spearmanr
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_nfhiql.common.flows import ConditionalRealNVP
+from sb3_nfhiql.common.heads import DiagGaussianHead
+from sb3_nfhiql.gcbc import GCBC
+from sb3_nfhiql.gciql import GCIQL
+from sb3_nfhiql.nfgciql import NFGCIQL
+
+GAUSSIAN = dict(hidden=(32, 32))
+FLOW = dict(n_couplings=2, hidden=(32, 32))
+
+# (class, policy_kwargs, expected head): the four configurations a user gets from the defaults or one switch.
+CONFIGS = {
+    "GCIQL": (GCIQL, dict(value_hidden=(32, 32), actor_kwargs=GAUSSIAN), DiagGaussianHead),
+    "NFGCIQL": (NFGCIQL, dict(value_hidden=(32, 32), actor_kwargs=FLOW), ConditionalRealNVP),
+    "GCBC": (GCBC, dict(actor_kwargs=GAUSSIAN), DiagGaussianHead),
+    "GCBC-flow": (GCBC, dict(actor_head="flow", actor_kwargs=FLOW), ConditionalRealNVP),
+}
+
+
+def small_model(name, dataset, **kwargs):
+    cls, policy_kwargs, _ = CONFIGS[name]
+    return cls(dataset=dataset, batch_size=32, seed=0, policy_kwargs=policy_kwargs, **kwargs)
+
+
+def goal_obs(dataset, rows, goal_rows):
+    return {
+        "observation": dataset.observations[rows],
+        "achieved_goal": dataset.observations[rows],
+        "desired_goal": dataset.observations[goal_rows],
+    }
+
+
+@pytest.fixture(scope="module")
+def maze_like_dataset():
+    return point_dataset(num_episodes=40, length=101, seed=1)
+
+
+def same_episode_pairs(ds, n, max_ahead, min_ahead=0, seed=0):
+    """``n`` (state, goal) pairs with the goal ``min_ahead .. max_ahead - 1`` steps later in the same episode."""
+    rng = np.random.default_rng(seed)
+    e = rng.integers(ds.num_episodes, size=n)
+    t = rng.integers(0, ds.episode_lengths[e] - 1)
+    k = np.minimum(t + rng.integers(min_ahead, max_ahead, size=n), ds.episode_lengths[e] - 1)
+    return ds.observations[ds.episode_starts[e] + t], ds.observations[ds.episode_starts[e] + k]
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_learn_save_load_same_deterministic_predictions(name, small_point_dataset, tmp_path) -> None:
+    cls, _, head = CONFIGS[name]
+    model = small_model(name, small_point_dataset)
+    assert isinstance(model.policy.actor, head)
+    model.learn(30, log_interval=10)
+    assert model.num_timesteps == 30
+    obs = goal_obs(small_point_dataset, np.arange(5), np.arange(40, 45))
+    before, state = model.predict(obs, deterministic=True)
+    assert state is None, "flat policies are stateless"
+    model.save(tmp_path / "model.zip")
+    loaded = cls.load(tmp_path / "model.zip", device="cpu")
+    assert type(loaded.policy) is type(model.policy) and isinstance(loaded.policy.actor, head)
+    after, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+    assert loaded.dataset is None, "the dataset must not travel in the zip"
+    for (key, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values()):
+        assert th.equal(a, b), key
+    # Unbatched float64 input: one float32 action within the bounds, the state handed back as given.
+    single = {k: v[0].astype(np.float64) for k, v in obs.items()}
+    action, state = loaded.predict(single, state="untouched", deterministic=False)
+    assert action.shape == (2,) and action.dtype == np.float32 and np.all(np.abs(action) <= 1.0)
+    assert state == "untouched"
+    loaded.set_dataset(small_point_dataset)
+    loaded.learn(5, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 35
+
+
+@pytest.mark.parametrize("name", ["GCIQL", "NFGCIQL", "GCBC"])
+def test_evaluate_policy_with_vec_env(name, small_point_dataset) -> None:
+    model = small_model(name, small_point_dataset)
+    model.learn(10)
+    env = DummyVecEnv([lambda: Monitor(PointGoalEnv(max_steps=15)) for _ in range(2)])
+    rewards, lengths = evaluate_policy(model, env, n_eval_episodes=4, deterministic=True, return_episode_rewards=True)
+    assert len(rewards) == 4 and all(1 <= n <= 15 for n in lengths)
+
+
+def test_gciql_losses_logged_and_target_critic_only_polyak(small_point_dataset) -> None:
+    model = small_model("GCIQL", small_point_dataset, tau=0.1)
+    p = model.policy
+    optimised = {id(q) for group in p.optimizer.param_groups for q in group["params"]}
+    assert not any(id(q) in optimised for q in p.target_critic.parameters())
+    assert all(id(q) in optimised for q in [*p.critic.parameters(), *p.value.parameters(), *p.actor.parameters()])
+    start = [q.clone() for q in p.target_critic.parameters()]
+    info = model.train_step()
+    expected = {"value_loss", "critic_loss", "actor_loss", "v_mean", "q_mean", "adv_mean", "adv_std", "weight_mean"}
+    assert expected <= set(info) and all(bool(th.isfinite(v)) for v in info.values())
+    # target <- 0.9 target + 0.1 online, after the optimiser step
+    for q0, qt, q in zip(start, p.target_critic.parameters(), p.critic.parameters()):
+        th.testing.assert_close(qt, 0.9 * q0 + 0.1 * q)
+    assert not all(th.equal(q0, qt) for q0, qt in zip(start, p.target_critic.parameters()))
+
+
+def test_gciql_value_ranks_goals_by_distance(maze_like_dataset) -> None:
+    """V(s, g) must really learn (through Q's backup of V(s', g) and the expectile of min Q_target)."""
+    ds = maze_like_dataset
+    model = GCIQL(
+        dataset=ds,
+        batch_size=256,
+        learning_rate=1e-3,
+        discount=0.9,
+        tau=0.05,
+        seed=0,
+        policy_kwargs=dict(value_hidden=(128, 128), actor_kwargs=GAUSSIAN),
+    )
+    model.learn(300)
+    s, g = (th.as_tensor(x) for x in same_episode_pairs(ds, 2000, max_ahead=20))
+    with th.no_grad():
+        v = model.policy.values(s, g).numpy()
+    rho = spearmanr(v, -np.linalg.norm((s - g).numpy(), axis=1)).statistic
+    assert rho > 0.7, f"Spearman of V with minus the distance is {rho:.3f}"
+    # A smooth V fit to the one-step reward alone (no backup of V(s', g)) also ranks well but stays in [-1, 0]:
+    # goals 8-20 steps away must be worth several rewards less than goals 1 step away (true gap: about 4.5-7).
+    near, far = (
+        np.median(model.policy.values(*(th.as_tensor(x) for x in same_episode_pairs(ds, 500, hi, lo))).detach().numpy())
+        for lo, hi in ((1, 2), (8, 21))
+    )
+    assert near - far > 2.0, f"V(1 step) - V(8-20 steps) is {near - far:.2f}: the TD backup did not propagate"
+    _, info = model.compute_losses(model.sampler.sample(1024))
+    assert float(info["adv_std"]) > 1e-2 and float(info["ess"]) < 0.99, "the AWR weights must not be uniform"
+
+
+def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:
+    """Goals in every direction around states in the middle of the square: an actor that ignores the goal (or an
+    untrained one) averages a cosine near 0 here, while dataset futures alone would favour the usual heading."""
+    ds = maze_like_dataset
+    policy_kwargs = dict(actor_kwargs=dict(hidden=(64, 64)))
+    model = GCBC(dataset=ds, batch_size=256, learning_rate=1e-3, seed=0, policy_kwargs=policy_kwargs)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0.3, 0.7, (1000, 2)).astype(np.float32)
+    angle = rng.uniform(0, 2 * np.pi, 1000)
+    d = (0.25 * np.stack([np.cos(angle), np.sin(angle)], axis=1)).astype(np.float32)
+    g = s + d
+
+    def mean_cosine() -> float:
+        a, _ = model.predict({"observation": s, "desired_goal": g}, deterministic=True)
+        return float(((a * d).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(d, axis=1) + 1e-8)).mean())
+
+    untrained = mean_cosine()
+    assert abs(untrained) < 0.3, f"an untrained actor already points at the goal ({untrained:.3f}): the test is void"
+    model.learn(300)
+    trained = mean_cosine()
+    assert trained > 0.5, f"mean cosine of the action with g - s is {trained:.3f}"
+
+
+def test_predict_errors_name_the_problem(small_point_dataset) -> None:
+    for name in ("GCIQL", "GCBC"):
+        model = small_model(name, small_point_dataset)
+        with pytest.raises(ValueError, match=r"observation\['observation'\].*\(2,\).*\(3,\)"):
+            model.predict({"observation": np.zeros(3, np.float32), "desired_goal": np.zeros(2, np.float32)})
+        with pytest.raises(ValueError, match="desired_goal"):
+            model.predict({"observation": np.zeros(2, np.float32)})
+        with pytest.raises(ValueError, match="dict"):
+            model.predict(np.zeros(4, np.float32))
+        with pytest.raises(ValueError, match="expected 2 rows"):
+            model.predict({"observation": np.zeros((2, 2), np.float32), "desired_goal": np.zeros((3, 2), np.float32)})
+
+
+@pytest.mark.parametrize(
+    "cls, kwargs, field",
+    [
+        *[
+            (cls, kwargs, field)
+            for cls in (GCIQL, NFGCIQL)
+            for kwargs, field in [
+                (dict(discount=1.5), "discount"),
+                (dict(expectile=1.0), "expectile"),
+                (dict(tau=0.0), "tau"),
+                (dict(alpha=-1.0), "alpha"),
+                (dict(alpha=float("nan")), "alpha"),
+                (dict(batch_size=0), "batch_size"),
+                (dict(value_p_curgoal=0.5), "value_p_curgoal"),
+                (dict(policy_kwargs=dict(actor_head="diffusion")), "actor_head"),
+            ]
+        ],
+        (GCBC, dict(discount=0.0), "discount"),
+        (GCBC, dict(batch_size=1.5), "batch_size"),
+        (GCBC, dict(actor_p_trajgoal=0.5), "actor_p_trajgoal"),
+        (GCBC, dict(policy_kwargs=dict(actor_head="diffusion")), "actor_head"),
+        (GCBC, dict(policy_kwargs=dict(temperature=-1.0)), "temperature"),
+    ],
+)
+def test_bad_arguments_are_named(cls, kwargs, field, small_point_dataset) -> None:
+    with pytest.raises(ValueError, match=field):
+        cls(dataset=small_point_dataset, **kwargs)
+
+
+@pytest.mark.parametrize("cls, policy_kwargs", [(GCIQL, dict(value_hidden=(8,))), (GCBC, {})])
+def test_learn_without_dataset_is_a_clear_error(cls, policy_kwargs) -> None:
+    model = cls(env=PointGoalEnv(), policy_kwargs=dict(actor_kwargs=GAUSSIAN, **policy_kwargs))
+    with pytest.raises(ValueError, match="dataset"):
+        model.learn(1)
