@@ -9,7 +9,10 @@ from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
 from sb3_nfhiql.common.flows import ConditionalRealNVP
 from sb3_nfhiql.common.heads import DiagGaussianHead
 from sb3_nfhiql.common.loaders import load_dataset
+from sb3_nfhiql.gcbc import GCBC
+from sb3_nfhiql.gciql import GCIQL
 from sb3_nfhiql.hiql import HIQL
+from sb3_nfhiql.nfgciql import NFGCIQL
 from sb3_nfhiql.nfhiql import NFHIQL
 from sb3_nfhiql.version import __version__
 
@@ -32,6 +35,9 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "NFHIQL",
     "HIQL",
+    "GCIQL",
+    "NFGCIQL",
+    "GCBC",
     "GoalDataset",
     "DatasetError",
     "load_dataset",

@@ -11,7 +11,7 @@ ALGO_PATHS: dict[str, tuple[str, str]] = {
     "nfhiql": ("sb3_nfhiql.nfhiql", "NFHIQL"),
     "hiql": ("sb3_nfhiql.hiql", "HIQL"),
     "gciql": ("sb3_nfhiql.gciql", "GCIQL"),
-    "nfgciql": ("sb3_nfhiql.gciql", "NFGCIQL"),
+    "nfgciql": ("sb3_nfhiql.nfgciql", "NFGCIQL"),
     "gcbc": ("sb3_nfhiql.gcbc", "GCBC"),
 }
 

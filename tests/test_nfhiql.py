@@ -190,3 +190,28 @@ def test_learn_without_dataset_is_a_clear_error() -> None:
     model = NFHIQL(env=PointGoalEnv())
     with pytest.raises(ValueError, match="dataset"):
         model.learn(1)
+
+
+def test_policy_save_load_on_its_own(small_point_dataset, tmp_path) -> None:
+    """SB3's ``policy.save`` / ``Policy.load``, for deployment without the algorithm."""
+    from sb3_nfhiql.nfhiql import NFHIQLPolicy
+
+    model = small_model(small_point_dataset, policy_kwargs=dict(subgoal_update_interval=4))
+    model.learn(10)
+    model.policy.save(tmp_path / "policy.pth")
+    policy = NFHIQLPolicy.load(tmp_path / "policy.pth")
+    obs = goal_obs(small_point_dataset, np.arange(3), np.arange(60, 63))
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], policy.predict(obs, deterministic=True)[0])
+    assert policy.subgoal_update_interval == 4
+
+
+@pytest.mark.slow
+def test_compiled_losses_match_eager(small_point_dataset) -> None:
+    # Without target noise: compiled graphs draw random numbers differently.
+    quiet = dict(high_actor_kwargs=dict(SMALL["high_actor_kwargs"], noise_std=0.0))
+    eager = small_model(small_point_dataset, compile_losses=False, policy_kwargs=quiet)
+    compiled = small_model(small_point_dataset, compile_losses=True, policy_kwargs=quiet)
+    eager.learn(5)
+    compiled.learn(5)
+    for (name, a), b in zip(eager.policy.state_dict().items(), compiled.policy.state_dict().values()):
+        th.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=name)

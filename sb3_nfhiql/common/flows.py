@@ -16,7 +16,8 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from sb3_nfhiql.common.heads import ConditionalHead, mlp, standard_normal_log_prob
+from sb3_nfhiql.common.heads import ConditionalHead, standard_normal_log_prob
+from sb3_nfhiql.common.networks import mlp
 
 PERMUTATIONS = ("reverse", "random", "lu")
 

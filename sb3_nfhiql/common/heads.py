@@ -15,42 +15,10 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
+from sb3_nfhiql.common.networks import mlp
+
 DETERMINISTIC_STRATEGIES = ("zero", "best_of_n", "temperature")
 _LOG_2PI = math.log(2.0 * math.pi)
-
-
-def mlp(
-    in_dim: int,
-    hidden: Sequence[int],
-    out_dim: int | None,
-    activation: type[nn.Module] = nn.GELU,
-    layer_norm: bool = False,
-    zero_last: bool = False,
-) -> nn.Sequential:
-    """Plain MLP: ``[Linear -> (LayerNorm) -> activation] * len(hidden) -> Linear``.
-
-    :param in_dim: input features
-    :param hidden: hidden layer widths
-    :param out_dim: output features; ``None`` ends on the last (activated) hidden layer
-    :param activation: activation class, instantiated once per layer
-    :param layer_norm: LayerNorm after each hidden Linear
-    :param zero_last: zero the weights and bias of the output layer (a flow block then starts as the identity)
-    """
-    layers: list[nn.Module] = []
-    width = in_dim
-    for h in hidden:
-        layers.append(nn.Linear(width, h))
-        if layer_norm:
-            layers.append(nn.LayerNorm(h))
-        layers.append(activation())
-        width = h
-    if out_dim is not None:
-        last = nn.Linear(width, out_dim)
-        if zero_last:
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-        layers.append(last)
-    return nn.Sequential(*layers)
 
 
 def standard_normal_log_prob(u: Tensor) -> Tensor:

@@ -10,34 +10,38 @@ from torch import nn
 from torch.nn import functional as F
 
 
-class MLP(nn.Sequential):
-    """``Linear -> [LayerNorm] -> GELU`` blocks, then a final ``Linear``.
+def mlp(
+    in_dim: int,
+    hidden: Sequence[int],
+    out_dim: int | None,
+    activation: type[nn.Module] = nn.GELU,
+    layer_norm: bool = False,
+    zero_last: bool = False,
+) -> nn.Sequential:
+    """Plain MLP: ``[Linear -> (LayerNorm) -> activation] * len(hidden) -> Linear``.
 
     :param in_dim: input features
     :param hidden: hidden layer widths
-    :param out_dim: output features
-    :param layer_norm: LayerNorm after each hidden Linear (HIQL's value and goal_rep use it; its actors do not)
-    :param activation: activation class
+    :param out_dim: output features; ``None`` ends on the last (activated) hidden layer
+    :param activation: activation class, instantiated once per layer
+    :param layer_norm: LayerNorm after each hidden Linear
+    :param zero_last: zero the weights and bias of the output layer (a flow block then starts as the identity)
     """
-
-    def __init__(
-        self,
-        in_dim: int,
-        hidden: Sequence[int],
-        out_dim: int,
-        layer_norm: bool = False,
-        activation: type[nn.Module] = nn.GELU,
-    ) -> None:
-        layers: list[nn.Module] = []
-        width = in_dim
-        for h in hidden:
-            layers.append(nn.Linear(width, h))
-            if layer_norm:
-                layers.append(nn.LayerNorm(h))
-            layers.append(activation())
-            width = h
-        layers.append(nn.Linear(width, out_dim))
-        super().__init__(*layers)
+    layers: list[nn.Module] = []
+    width = in_dim
+    for h in hidden:
+        layers.append(nn.Linear(width, h))
+        if layer_norm:
+            layers.append(nn.LayerNorm(h))
+        layers.append(activation())
+        width = h
+    if out_dim is not None:
+        last = nn.Linear(width, out_dim)
+        if zero_last:
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+        layers.append(last)
+    return nn.Sequential(*layers)
 
 
 class EnsembleMLP(nn.Module):
@@ -73,14 +77,18 @@ class EnsembleMLP(nn.Module):
     def forward(self, x: th.Tensor) -> th.Tensor:
         """:param x: ``[B, in_dim]`` (shared by all members) or ``[n, B, in_dim]``
         :return: ``[n, B, out_dim]``"""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n, -1, -1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = th.baddbmm(b, x, w)
+            if x.dim() == 2:
+                # A shared input meets all members in one wider matmul: [B, in] @ [in, n * out].
+                fan_in, fan_out = w.shape[1], w.shape[2]
+                wide = w.permute(1, 0, 2).reshape(fan_in, self.n * fan_out)
+                x = (x @ wide).view(-1, self.n, fan_out).transpose(0, 1) + b
+            else:
+                x = th.baddbmm(b, x, w)
             if i < last:
                 if self.layer_norm:
-                    x = F.layer_norm(x, x.shape[-1:]) * self.ln_weights[i] + self.ln_biases[i]
+                    x = th.addcmul(self.ln_biases[i], F.layer_norm(x, x.shape[-1:]), self.ln_weights[i])
                 x = F.gelu(x)
         return x
 
@@ -98,7 +106,7 @@ class GoalRep(nn.Module):
     def __init__(self, obs_dim: int, goal_dim: int, hidden: Sequence[int], rep_dim: int, layer_norm: bool = True) -> None:
         super().__init__()
         self.rep_dim = rep_dim
-        self.net = MLP(obs_dim + goal_dim, hidden, rep_dim, layer_norm=layer_norm)
+        self.net = mlp(obs_dim + goal_dim, hidden, rep_dim, layer_norm=layer_norm)
 
     def forward(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
         return length_normalize(self.net(th.cat([obs, goal], dim=-1)))

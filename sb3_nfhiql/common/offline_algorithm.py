@@ -10,6 +10,7 @@ import sys
 import pathlib
 import tempfile
 import time
+import warnings
 import zipfile
 from collections import deque
 from typing import Any, ClassVar, Optional, TypeVar, Union
@@ -26,8 +27,13 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.networks import polyak_update
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
+
+# A learn() call this long compiles the losses by default: compilation costs ~40 s on a 2-core CPU and saves
+# 16-30% of each step (benchmarks/RESULTS.md).
+COMPILE_MIN_STEPS = 20_000
 
 
 class NonFiniteError(FloatingPointError):
@@ -82,6 +88,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     :param sampling: the goal mixture
     :param policy_kwargs: extra arguments of the policy
     :param max_grad_norm: clip the global gradient norm (None: no clipping)
+    :param compile_losses: ``torch.compile`` :meth:`compute_losses` (None: for ``learn`` calls of at least
+        ``COMPILE_MIN_STEPS`` steps, where the ~40 s compilation pays off; eager fallback if compilation fails)
     :param dataset_kwargs: arguments of ``load_dataset`` when ``dataset`` is a path or a name
     :param tensorboard_log: TensorBoard folder
     :param verbose: 0 silent, 1 info
@@ -99,6 +107,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         sampling: GoalSampling,
         policy_kwargs: Optional[dict[str, Any]] = None,
         max_grad_norm: Optional[float] = None,
+        compile_losses: Optional[bool] = None,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
         verbose: int = 0,
@@ -128,6 +137,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.batch_size = int(batch_size)
         self.sampling = sampling
         self.max_grad_norm = max_grad_norm
+        self.compile_losses = compile_losses
+        self._loss_fn: Optional[Any] = None
         self.dataset_kwargs = dict(dataset_kwargs or {})
         # Kept so that a loaded model can reload the same data by name; the data itself is never pickled.
         self.dataset_source = None if dataset is None or isinstance(dataset, GoalDataset) else os.fspath(dataset)
@@ -188,15 +199,43 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         return self._dataset_only_env
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "dataset", "sampler", "_dataset_only_env"]
+        return [*super()._excluded_save_params(), "dataset", "sampler", "_dataset_only_env", "_loss_fn"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
 
     # ---- training ---------------------------------------------------------------------------------------
+    def compute_losses(self, batch: Any) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """The summed loss of one batch and detached tensors to log."""
+        raise NotImplementedError
+
+    def target_networks(self) -> list[tuple[th.nn.Module, th.nn.Module]]:
+        """``(online, target)`` pairs updated by Polyak averaging after each step."""
+        return []
+
     def train_step(self) -> dict[str, th.Tensor]:
         """One gradient step on a fresh batch; returns detached tensors for logging (read only when logging)."""
-        raise NotImplementedError
+        assert self.sampler is not None
+        loss_fn = self._loss_fn or self.compute_losses
+        try:
+            loss, info = loss_fn(self.sampler.sample(self.batch_size))
+        except Exception as e:  # noqa: BLE001 - a compiler failure must not end a run
+            if loss_fn is self.compute_losses:
+                raise
+            warnings.warn(f"torch.compile of the losses failed ({type(e).__name__}: {e}); continuing in eager mode")
+            self._loss_fn = None
+            return self.train_step()
+        self._clip_and_step(loss)
+        for online, target in self.target_networks():
+            polyak_update(list(online.parameters()), list(target.parameters()), self.tau)
+        return info
+
+    def _maybe_compile(self, steps: int) -> None:
+        wanted = self.compile_losses if self.compile_losses is not None else steps >= COMPILE_MIN_STEPS
+        if wanted and self._loss_fn is None:
+            self._loss_fn = th.compile(self.compute_losses)
+        elif not wanted:
+            self._loss_fn = None
 
     def _setup_offline_learn(
         self, total_timesteps: int, callback: MaybeCallback, reset_num_timesteps: bool, tb_log_name: str, progress_bar: bool
@@ -253,6 +292,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         total_timesteps, callback = self._setup_offline_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
+        self._maybe_compile(total_timesteps - self.num_timesteps)
         callback.on_training_start(locals(), globals())
         self.policy.set_training_mode(True)
         info: dict[str, th.Tensor] = {}

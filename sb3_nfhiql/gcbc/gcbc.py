@@ -35,6 +35,8 @@ class GCBC(OfflineGoalAlgorithm):
     :param actor_p_randomgoal: share of goals from the whole dataset
     :param actor_geom_sample: geometric (True) or uniform trajectory goals
     :param max_grad_norm: clip the global gradient norm (None: off)
+    :param compile_losses: ``torch.compile`` the loss computation (None: when a ``learn`` call has at least
+        ``COMPILE_MIN_STEPS`` steps; falls back to eager mode with a warning if compilation fails)
     :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
     :param policy_kwargs: ``actor_head`` (``"gaussian"`` or ``"flow"``), ``actor_kwargs``, ... (see :class:`GCBCPolicy`)
     :param tensorboard_log: TensorBoard folder
@@ -59,6 +61,7 @@ class GCBC(OfflineGoalAlgorithm):
         actor_p_randomgoal: float = 0.0,
         actor_geom_sample: bool = False,
         max_grad_norm: Optional[float] = None,
+        compile_losses: Optional[bool] = None,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         policy_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
@@ -84,6 +87,7 @@ class GCBC(OfflineGoalAlgorithm):
             sampling,
             policy_kwargs=policy_kwargs,
             max_grad_norm=max_grad_norm,
+            compile_losses=compile_losses,
             dataset_kwargs=dataset_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
@@ -101,12 +105,6 @@ class GCBC(OfflineGoalAlgorithm):
         actor_loss = -p.actor.log_prob(batch.actions, context).mean()
         info = {"actor_loss": actor_loss.detach(), "actor_max_log_scale": p.actor.max_log_scale()}
         return actor_loss, info
-
-    def train_step(self) -> dict[str, th.Tensor]:
-        assert self.sampler is not None
-        loss, info = self.compute_losses(self.sampler.sample(self.batch_size))
-        self._clip_and_step(loss)
-        return info
 
     def learn(
         self: SelfGCBC,

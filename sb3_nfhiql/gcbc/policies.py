@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional, Union
+from typing import Any, Optional
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 
-from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.heads import ConditionalHead
-from sb3_nfhiql.nfhiql.policies import ACTOR_HEADS, NFHIQLPolicy, goal_space_dims, make_head
+from sb3_nfhiql.common.policies import ACTOR_HEADS, GoalConditionedPolicy, make_head
 
 
-class GCBCPolicy(BasePolicy):
+class GCBCPolicy(GoalConditionedPolicy):
     """A flat goal-conditioned actor ``pi(a | s, g)`` on the context ``[s; g]`` (Gaussian by default).
 
     :param observation_space: Dict with ``observation`` and ``desired_goal`` (and optionally ``achieved_goal``)
@@ -41,58 +39,23 @@ class GCBCPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: Optional[dict[str, Any]] = None,
     ) -> None:
+        if actor_head not in ACTOR_HEADS:
+            raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
+        self.actor_head = actor_head
+        self.actor_kwargs = dict(actor_kwargs or {})
         super().__init__(
             observation_space,
             action_space,
+            lr_schedule,
+            temperature=temperature,
+            normalize_observations=normalize_observations,
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
-            normalize_images=False,
         )
-        if actor_head not in ACTOR_HEADS:
-            raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
-        if not isinstance(action_space, spaces.Box):
-            raise ValueError(f"action_space: expected a Box, found {action_space}")
-        if not temperature >= 0.0:
-            raise ValueError(f"temperature: expected a value >= 0, found {temperature!r}")
-        self.obs_dim, self.goal_dim = goal_space_dims(observation_space)
-        self.action_dim = int(np.prod(action_space.shape))
-        self.actor_head = actor_head
-        self.actor_kwargs = dict(actor_kwargs or {})
-        self.temperature = temperature
-        self.normalize_observations = normalize_observations
-        self._build_networks()
-        # Statistics travel with the weights (SB3 saves buffers in the state dict): prediction needs no dataset.
-        for name, dim in (("obs", self.obs_dim), ("goal", self.goal_dim)):
-            self.register_buffer(f"{name}_mean", th.zeros(dim))
-            self.register_buffer(f"{name}_std", th.ones(dim))
-        params = [p for name, p in self.named_parameters() if not name.startswith("target_")]
-        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **self.optimizer_kwargs)
 
     def _build_networks(self) -> None:
         """The trainable modules; subclasses add theirs (a module named ``target_*`` stays out of the optimiser)."""
         self.actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.goal_dim, self.actor_kwargs)
-
-    # ---- statistics and input scaling -------------------------------------------------------------------
-    @th.no_grad()
-    def set_statistics(self, dataset: GoalDataset) -> None:
-        """Store the dataset's means and standard deviations as buffers (used with ``normalize_observations``)."""
-        if dataset.obs_dim != self.obs_dim or dataset.goal_dim != self.goal_dim:
-            raise ValueError(
-                f"dataset: expected obs_dim={self.obs_dim} and goal_dim={self.goal_dim} (the model's), "
-                f"found obs_dim={dataset.obs_dim} and goal_dim={dataset.goal_dim}"
-            )
-        if not self.normalize_observations:
-            return
-        for name, x in (("obs", dataset.observations), ("goal", dataset.achieved_goals)):
-            x64 = x.astype(np.float64)
-            getattr(self, f"{name}_mean").copy_(th.as_tensor(x64.mean(0)))
-            getattr(self, f"{name}_std").copy_(th.as_tensor(np.maximum(x64.std(0), 1e-6)))
-
-    # Shared with NFHIQLPolicy (they only read obs_dim / goal_dim, the statistics buffers and temperature).
-    scale_obs = NFHIQLPolicy.scale_obs
-    scale_goal = NFHIQLPolicy.scale_goal
-    _as_batch = NFHIQLPolicy._as_batch
-    _sample = NFHIQLPolicy._sample
 
     def actor_context(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
         """The actor's context ``[s; g]`` from scaled observations and goals."""
@@ -105,10 +68,8 @@ class GCBCPolicy(BasePolicy):
     @th.no_grad()
     def act(self, obs: th.Tensor, goal: th.Tensor, deterministic: bool) -> th.Tensor:
         """``a ~ pi(. | s, g)`` from raw observations and goals, clipped to the action bounds."""
-        a = self._sample(self.actor, self.actor_context(self.scale_obs(obs), self.scale_goal(goal)), deterministic)
-        low = th.as_tensor(self.action_space.low, device=a.device)
-        high = th.as_tensor(self.action_space.high, device=a.device)
-        return th.maximum(th.minimum(a, high), low)
+        context = self.actor_context(self.scale_obs(obs), self.scale_goal(goal))
+        return self.clip_actions(self._sample(self.actor, context, deterministic))
 
     def predict(  # type: ignore[override]
         self,
@@ -135,12 +96,7 @@ class GCBCPolicy(BasePolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(
-            actor_head=self.actor_head,
-            actor_kwargs=self.actor_kwargs,
-            temperature=self.temperature,
-            normalize_observations=self.normalize_observations,
-        )
+        data.update(actor_head=self.actor_head, actor_kwargs=self.actor_kwargs)
         return data
 
 

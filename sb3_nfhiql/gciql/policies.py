@@ -8,7 +8,7 @@ from typing import Any
 
 import torch as th
 
-from sb3_nfhiql.common.networks import MLP, EnsembleMLP
+from sb3_nfhiql.common.networks import EnsembleMLP, mlp
 from sb3_nfhiql.gcbc.policies import GCBCPolicy
 
 
@@ -38,7 +38,7 @@ class GCIQLPolicy(GCBCPolicy):
         )
         self.target_critic = copy.deepcopy(self.critic)
         self.target_critic.requires_grad_(False)
-        self.value = MLP(self.obs_dim + self.goal_dim, self.value_hidden, 1, layer_norm=self.value_layer_norm)
+        self.value = mlp(self.obs_dim + self.goal_dim, self.value_hidden, 1, layer_norm=self.value_layer_norm)
 
     def q_values(self, obs: th.Tensor, actions: th.Tensor, goal: th.Tensor, target: bool = False) -> th.Tensor:
         """``Q_i(s, a, g)`` of both heads from scaled inputs: ``(2, B)``."""

@@ -12,7 +12,6 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.losses import awr_loss, awr_weights, ivl_value_loss, weight_stats
-from sb3_nfhiql.common.networks import polyak_update
 from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
 
@@ -50,6 +49,8 @@ class NFHIQL(OfflineGoalAlgorithm):
     :param actor_p_randomgoal: share of actor goals from the whole dataset
     :param actor_geom_sample: geometric (True) or uniform trajectory actor goals
     :param max_grad_norm: clip the global gradient norm (None: off)
+    :param compile_losses: ``torch.compile`` the loss computation (None: when a ``learn`` call has at least
+        ``COMPILE_MIN_STEPS`` steps; falls back to eager mode with a warning if compilation fails)
     :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
     :param policy_kwargs: network sizes, head settings, ``subgoal_update_interval``, ... (see :class:`NFHIQLPolicy`)
     :param tensorboard_log: TensorBoard folder
@@ -85,6 +86,7 @@ class NFHIQL(OfflineGoalAlgorithm):
         actor_p_randomgoal: float = 0.0,
         actor_geom_sample: bool = False,
         max_grad_norm: Optional[float] = None,
+        compile_losses: Optional[bool] = None,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         policy_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
@@ -122,6 +124,7 @@ class NFHIQL(OfflineGoalAlgorithm):
             sampling,
             policy_kwargs=policy_kwargs,
             max_grad_norm=max_grad_norm,
+            compile_losses=compile_losses,
             dataset_kwargs=dataset_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
@@ -199,13 +202,8 @@ class NFHIQL(OfflineGoalAlgorithm):
         }
         return value_loss + high_loss + low_loss, info
 
-    def train_step(self) -> dict[str, th.Tensor]:
-        assert self.sampler is not None
-        batch = self.sampler.sample(self.batch_size)
-        loss, info = self.compute_losses(batch)
-        self._clip_and_step(loss)
-        polyak_update(list(self.policy.value.parameters()), list(self.policy.target_value.parameters()), self.tau)
-        return info
+    def target_networks(self) -> list[tuple[th.nn.Module, th.nn.Module]]:
+        return [(self.policy.value, self.policy.target_value)]
 
     def learn(
         self: SelfNFHIQL,

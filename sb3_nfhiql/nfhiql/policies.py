@@ -9,43 +9,19 @@ from typing import Any, Optional, Union
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.flows import ConditionalRealNVP
-from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
+from sb3_nfhiql.common.heads import ConditionalHead
 from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, length_normalize
+from sb3_nfhiql.common.policies import ACTOR_HEADS, GoalConditionedPolicy, make_head, mean_std
 
 PolicyState = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 SUBGOAL_SPACES = ("rep", "state")
-ACTOR_HEADS = ("flow", "gaussian")
 
 
-def goal_space_dims(observation_space: spaces.Space) -> tuple[int, int]:
-    """``(obs_dim, goal_dim)`` of a goal-env Dict space; a clear error for anything else."""
-    if not isinstance(observation_space, spaces.Dict) or not {"observation", "desired_goal"} <= set(observation_space.spaces):
-        raise ValueError(
-            "observation_space: expected a Dict with 'observation' and 'desired_goal' (wrap flat envs with "
-            f"sb3_nfhiql.make_goal_env), found {observation_space}"
-        )
-    obs, goal = observation_space["observation"], observation_space["desired_goal"]
-    for key, space in (("observation", obs), ("desired_goal", goal)):
-        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"observation_space[{key!r}]: expected a 1-D Box, found {space}")
-    return obs.shape[0], goal.shape[0]
-
-
-def make_head(kind: str, dim: int, context_dim: int, kwargs: dict[str, Any]) -> ConditionalHead:
-    if kind == "flow":
-        return ConditionalRealNVP(dim, context_dim, **kwargs)
-    if kind == "gaussian":
-        return DiagGaussianHead(dim, context_dim, **kwargs)
-    raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {kind!r}")
-
-
-class NFHIQLPolicy(BasePolicy):
+class NFHIQLPolicy(GoalConditionedPolicy):
     """HIQL's networks with both actors as conditional heads (RealNVP flows by default).
 
     :param observation_space: Dict with ``observation`` and ``desired_goal`` (and optionally ``achieved_goal``)
@@ -83,35 +59,30 @@ class NFHIQLPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: Optional[dict[str, Any]] = None,
     ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            optimizer_class=optimizer_class,
-            optimizer_kwargs=optimizer_kwargs,
-            normalize_images=False,
-        )
         if subgoal_space not in SUBGOAL_SPACES:
             raise ValueError(f"subgoal_space: expected one of {SUBGOAL_SPACES}, found {subgoal_space!r}")
         if actor_head not in ACTOR_HEADS:
             raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
         if not (isinstance(subgoal_update_interval, (int, np.integer)) and subgoal_update_interval >= 1):
             raise ValueError(f"subgoal_update_interval: expected an integer >= 1, found {subgoal_update_interval!r}")
-        if not isinstance(action_space, spaces.Box):
-            raise ValueError(f"action_space: expected a Box, found {action_space}")
-        self.obs_dim, self.goal_dim = goal_space_dims(observation_space)
-        self.action_dim = int(np.prod(action_space.shape))
         self.rep_dim, self.subgoal_space = rep_dim, subgoal_space
         self.value_hidden, self.value_layer_norm = tuple(value_hidden), value_layer_norm
         self.actor_head = actor_head
         self.high_actor_kwargs = dict(high_actor_kwargs or {})
         self.low_actor_kwargs = dict(low_actor_kwargs or {})
         self.subgoal_update_interval = int(subgoal_update_interval)
-        self.temperature = temperature
-        self.normalize_observations = normalize_observations
-        self.subgoal_dim = rep_dim if subgoal_space == "rep" else self.goal_dim
-        self._build(lr_schedule)
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            temperature=temperature,
+            normalize_observations=normalize_observations,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+        )
 
-    def _build(self, lr_schedule: Schedule) -> None:
+    def _build_networks(self) -> None:
+        self.subgoal_dim = self.rep_dim if self.subgoal_space == "rep" else self.goal_dim
         self.goal_rep = GoalRep(self.obs_dim, self.goal_dim, self.value_hidden, self.rep_dim, self.value_layer_norm)
         self.value = EnsembleMLP(2, self.obs_dim + self.rep_dim, self.value_hidden, 1, self.value_layer_norm)
         self.target_value = copy.deepcopy(self.value)
@@ -123,44 +94,17 @@ class NFHIQLPolicy(BasePolicy):
             high_kwargs.setdefault("noise_std", 0.05)
         self.high_actor = make_head(self.actor_head, self.subgoal_dim, self.obs_dim + self.goal_dim, high_kwargs)
         self.low_actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.subgoal_dim, self.low_actor_kwargs)
-        # Statistics travel with the weights (SB3 saves buffers in the state dict): prediction needs no dataset.
-        for name, dim in (("obs", self.obs_dim), ("goal", self.goal_dim)):
-            self.register_buffer(f"{name}_mean", th.zeros(dim))
-            self.register_buffer(f"{name}_std", th.ones(dim))
         self.register_buffer("subgoal_mean", th.zeros(self.goal_dim))
         self.register_buffer("subgoal_std", th.ones(self.goal_dim))
-        params = [p for name, p in self.named_parameters() if not name.startswith("target_value.")]
-        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **self.optimizer_kwargs)
 
     # ---- statistics and input scaling -------------------------------------------------------------------
     @th.no_grad()
     def set_statistics(self, dataset: GoalDataset) -> None:
-        """Store the dataset's means and standard deviations as buffers."""
-        if dataset.obs_dim != self.obs_dim or dataset.goal_dim != self.goal_dim:
-            raise ValueError(
-                f"dataset: expected obs_dim={self.obs_dim} and goal_dim={self.goal_dim} (the model's), "
-                f"found obs_dim={dataset.obs_dim} and goal_dim={dataset.goal_dim}"
-            )
-
-        def stats(x: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
-            x64 = x.astype(np.float64)
-            return th.as_tensor(x64.mean(0)), th.as_tensor(np.maximum(x64.std(0), 1e-6))
-
-        goal_mean, goal_std = stats(dataset.achieved_goals)
-        self.subgoal_mean.copy_(goal_mean)
-        self.subgoal_std.copy_(goal_std)
-        if self.normalize_observations:
-            obs_mean, obs_std = stats(dataset.observations)
-            self.obs_mean.copy_(obs_mean)
-            self.obs_std.copy_(obs_std)
-            self.goal_mean.copy_(goal_mean)
-            self.goal_std.copy_(goal_std)
-
-    def scale_obs(self, obs: th.Tensor) -> th.Tensor:
-        return (obs - self.obs_mean) / self.obs_std
-
-    def scale_goal(self, goal: th.Tensor) -> th.Tensor:
-        return (goal - self.goal_mean) / self.goal_std
+        """Store the dataset's statistics; the goal view's always, for standardised ``"state"`` subgoals."""
+        super().set_statistics(dataset)
+        mean, std = mean_std(dataset.achieved_goals)
+        self.subgoal_mean.copy_(mean)
+        self.subgoal_std.copy_(std)
 
     def state_subgoal(self, goal: th.Tensor) -> th.Tensor:
         """Raw goal-space vector -> the standardised subgoal the actors see in ``subgoal_space="state"``."""
@@ -182,27 +126,6 @@ class NFHIQLPolicy(BasePolicy):
         return [self.high_actor, self.low_actor]
 
     # ---- prediction -------------------------------------------------------------------------------------
-    def _as_batch(self, observation: Union[dict[str, np.ndarray], Any]) -> tuple[np.ndarray, np.ndarray, bool]:
-        if not isinstance(observation, dict):
-            raise ValueError(
-                "observation: expected a dict with 'observation' and 'desired_goal' (a goal env), "
-                f"found {type(observation).__name__}"
-            )
-        arrays = []
-        for key, dim in (("observation", self.obs_dim), ("desired_goal", self.goal_dim)):
-            if key not in observation:
-                raise ValueError(f"observation: expected key {key!r}, found keys {sorted(observation)}")
-            x = np.asarray(observation[key], dtype=np.float32)
-            if x.ndim not in (1, 2) or x.shape[-1] != dim:
-                raise ValueError(f"observation[{key!r}]: expected shape ({dim},) or (n_envs, {dim}), found {x.shape}")
-            arrays.append(x)
-        obs, goal = arrays
-        unbatched = obs.ndim == 1
-        obs, goal = np.atleast_2d(obs), np.atleast_2d(goal)
-        if len(obs) != len(goal):
-            raise ValueError(f"observation['desired_goal']: expected {len(obs)} rows, found {len(goal)}")
-        return obs, goal, unbatched
-
     def initial_state(self, n_envs: int) -> PolicyState:
         """Per-env ``(subgoal, steps held, goal it was planned for)``; NaN goals force a first plan."""
         return (
@@ -210,11 +133,6 @@ class NFHIQLPolicy(BasePolicy):
             np.zeros(n_envs, np.int64),
             np.full((n_envs, self.goal_dim), np.nan, np.float32),
         )
-
-    def _sample(self, head: ConditionalHead, context: th.Tensor, deterministic: bool) -> th.Tensor:
-        if deterministic:
-            return head.deterministic(context)
-        return head.sample(context, temperature=self.temperature)
 
     @th.no_grad()
     def propose_subgoal(self, obs: th.Tensor, goal: th.Tensor, deterministic: bool) -> th.Tensor:
@@ -225,10 +143,7 @@ class NFHIQLPolicy(BasePolicy):
     @th.no_grad()
     def act(self, obs: th.Tensor, subgoal: th.Tensor, deterministic: bool) -> th.Tensor:
         """``a ~ pi_l(. | s, z)``, clipped to the action bounds."""
-        a = self._sample(self.low_actor, self.low_context(self.scale_obs(obs), subgoal), deterministic)
-        low = th.as_tensor(self.action_space.low, device=a.device)
-        high = th.as_tensor(self.action_space.high, device=a.device)
-        return th.maximum(th.minimum(a, high), low)
+        return self.clip_actions(self._sample(self.low_actor, self.low_context(self.scale_obs(obs), subgoal), deterministic))
 
     def predict(  # type: ignore[override]
         self,
@@ -281,8 +196,6 @@ class NFHIQLPolicy(BasePolicy):
             high_actor_kwargs=self.high_actor_kwargs,
             low_actor_kwargs=self.low_actor_kwargs,
             subgoal_update_interval=self.subgoal_update_interval,
-            temperature=self.temperature,
-            normalize_observations=self.normalize_observations,
         )
         return data
 

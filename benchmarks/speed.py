@@ -1,0 +1,147 @@
+"""Speed of every algorithm: ms per gradient step (bare update and through ``learn``), the same in calibration
+matmuls measured in the same process, GFLOP/s, ``predict`` latency and sampler cost.
+
+    python benchmarks/speed.py                       # default sizes (antmaze shapes, batch 1024, 512x3) and cpu config
+    python benchmarks/speed.py --algos nfhiql hiql --threads 1 2 --steps 50
+    python benchmarks/speed.py --device cuda
+
+Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32)
+measured in the same process is the figure to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import platform
+import statistics
+import time
+from typing import Any, Callable
+
+import numpy as np
+import torch as th
+from torch.utils.flop_counter import FlopCounterMode
+
+from sb3_nfhiql.algos import get_algo
+from sb3_nfhiql.common.dataset import GoalDataset
+
+SIZES = {
+    # OGBench's defaults at antmaze-medium shapes.
+    "default": dict(obs_dim=29, act_dim=8, batch_size=1024, hidden=(512, 512, 512), flow=dict(n_couplings=4, hidden=(256, 256))),
+    # zoo_configs' CPU entries at pointmaze shapes.
+    "cpu": dict(obs_dim=2, act_dim=2, batch_size=256, hidden=(256, 256, 256), flow=dict(n_couplings=4, hidden=(128, 128))),
+}
+
+
+def synthetic_dataset(obs_dim: int, act_dim: int, episodes: int = 50, length: int = 201, seed: int = 0) -> GoalDataset:
+    rng = np.random.default_rng(seed)
+    obs = np.cumsum(rng.standard_normal((episodes * length, obs_dim)).astype(np.float32) * 0.1, axis=0)
+    actions = rng.uniform(-1, 1, (episodes * length, act_dim)).astype(np.float32)
+    terminals = np.zeros(episodes * length, bool)
+    terminals[length - 1 :: length] = True
+    return GoalDataset(obs, actions, obs, terminals, name="synthetic")
+
+
+def policy_kwargs(algo: str, size: dict[str, Any]) -> dict[str, Any]:
+    hidden, flow = size["hidden"], size["flow"]
+    gaussian = dict(hidden=hidden)
+    if algo in ("nfhiql",):
+        return dict(value_hidden=hidden, high_actor_kwargs=flow, low_actor_kwargs=flow)
+    if algo == "hiql":
+        return dict(value_hidden=hidden, high_actor_kwargs=gaussian, low_actor_kwargs=gaussian)
+    if algo in ("gciql", "nfgciql"):
+        return dict(value_hidden=hidden, actor_kwargs=flow if algo == "nfgciql" else gaussian)
+    return dict(actor_kwargs=flow if algo == "gcbc-flow" else gaussian)
+
+
+def timed(fn: Callable[[], Any], iters: int, warmup: int, device: th.device) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(iters):
+        if device.type == "cuda":
+            th.cuda.synchronize()
+        t = time.perf_counter()
+        fn()
+        if device.type == "cuda":
+            th.cuda.synchronize()
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def calibration_ms(device: th.device, iters: int = 200) -> float:
+    a = th.randn(1024, 512, device=device)
+    b = th.randn(512, 512, device=device)
+    return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
+
+
+def measure(algo: str, size_name: str, steps: int, device: th.device, calib: float) -> dict[str, Any]:
+    size = SIZES[size_name]
+    ds = synthetic_dataset(size["obs_dim"], size["act_dim"])
+    cls = get_algo(algo)
+    model = cls(dataset=ds, batch_size=size["batch_size"], policy_kwargs=policy_kwargs(algo, size), device=device, seed=0)
+    model.policy.set_training_mode(True)
+    with FlopCounterMode(display=False) as counter:
+        model.train_step()
+    gflop = counter.get_total_flops() / 1e9
+    step = 1000 * statistics.median(timed(model.train_step, steps, 10, device))
+    # The public path: learn() with its callbacks and logging, per step.
+    model.learn(10, log_interval=10_000)
+    t = time.perf_counter()
+    model.learn(steps, log_interval=10_000, reset_num_timesteps=False)
+    if device.type == "cuda":
+        th.cuda.synchronize()
+    learn = 1000 * (time.perf_counter() - t) / steps
+    sampler = 1000 * statistics.median(timed(lambda: model.sampler.sample(size["batch_size"]), 200, 20, device))
+    one = {"observation": ds.observations[0], "desired_goal": ds.observations[100]}
+    batch = {"observation": ds.observations[:64], "desired_goal": ds.observations[100:164]}
+    predict_1 = 1000 * statistics.median(timed(lambda: model.predict(one, deterministic=True), 300, 30, device))
+    predict_64 = 1000 * statistics.median(timed(lambda: model.predict(batch, deterministic=True), 100, 10, device))
+    return {
+        "algo": algo, "size": size_name, "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
+        "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
+        "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algos", nargs="+", default=["nfhiql", "hiql", "gciql", "nfgciql", "gcbc"])
+    parser.add_argument("--sizes", nargs="+", default=["default", "cpu"], choices=list(SIZES))
+    parser.add_argument("--threads", type=int, nargs="+", default=[th.get_num_threads()])
+    parser.add_argument("--steps", type=int, default=50, help="timed gradient steps (median)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--out", default="benchmarks/out/speed.json")
+    args = parser.parse_args()
+    device = th.device(args.device)
+    rows = []
+    for threads in args.threads:
+        th.set_num_threads(threads)
+        for size in args.sizes:
+            for algo in args.algos:
+                calib = calibration_ms(device)
+                row = measure(algo, size, args.steps, device, calib)
+                row.update(threads=threads, calib_ms=calib, device=str(device))
+                rows.append(row)
+                print(
+                    f"{algo:8s} {size:7s} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
+                    f" = {row['calib_matmuls_per_step']:6.1f} calib ({calib:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
+                    f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms, sampler {row['sampler_ms']:.3f} ms",
+                    flush=True,
+                )
+    header = "| algo | size | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) | predict 64 (ms) | sampler (ms) |"
+    print("\n" + header + "\n" + "|---" * 11 + "|")
+    for r in rows:
+        print(
+            f"| {r['algo']} | {r['size']} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
+            f"{r['calib_matmuls_per_step']:.1f} | {r['gflop_per_step']:.1f} | {r['gflops']:.0f} | {r['predict_1_ms']:.2f} | "
+            f"{r['predict_64_ms']:.2f} | {r['sampler_ms']:.3f} |"
+        )
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "torch": th.__version__, "rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

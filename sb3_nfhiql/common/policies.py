@@ -1,0 +1,169 @@
+"""What every goal-conditioned policy of the package shares: Dict goal spaces, dataset statistics as buffers,
+input scaling, batching of ``predict`` inputs, head construction and the optimiser."""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Union
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.utils import ConstantSchedule
+
+from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.flows import ConditionalRealNVP
+from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
+
+ACTOR_HEADS = ("flow", "gaussian")
+
+
+def goal_space_dims(observation_space: spaces.Space) -> tuple[int, int]:
+    """``(obs_dim, goal_dim)`` of a goal-env Dict space; a clear error for anything else."""
+    if not isinstance(observation_space, spaces.Dict) or not {"observation", "desired_goal"} <= set(observation_space.spaces):
+        raise ValueError(
+            "observation_space: expected a Dict with 'observation' and 'desired_goal' (wrap flat envs with "
+            f"sb3_nfhiql.make_goal_env), found {observation_space}"
+        )
+    obs, goal = observation_space["observation"], observation_space["desired_goal"]
+    for key, space in (("observation", obs), ("desired_goal", goal)):
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+            raise ValueError(f"observation_space[{key!r}]: expected a 1-D Box, found {space}")
+    return obs.shape[0], goal.shape[0]
+
+
+def make_head(kind: str, dim: int, context_dim: int, kwargs: dict[str, Any]) -> ConditionalHead:
+    """A conditional density head: ``"flow"`` (RealNVP) or ``"gaussian"``."""
+    if kind == "flow":
+        return ConditionalRealNVP(dim, context_dim, **kwargs)
+    if kind == "gaussian":
+        return DiagGaussianHead(dim, context_dim, **kwargs)
+    raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {kind!r}")
+
+
+def mean_std(x: np.ndarray) -> tuple[th.Tensor, th.Tensor]:
+    """Per-feature mean and standard deviation (floored at 1e-6), accumulated in float64."""
+    x64 = x.astype(np.float64)
+    return th.as_tensor(x64.mean(0)), th.as_tensor(np.maximum(x64.std(0), 1e-6))
+
+
+class GoalConditionedPolicy(BasePolicy):
+    """Base of the package's policies. Subclasses build their modules in :meth:`_build_networks`; a module whose
+    name starts with ``target_`` stays out of the optimiser.
+
+    :param observation_space: Dict with ``observation`` and ``desired_goal`` (and optionally ``achieved_goal``)
+    :param action_space: Box action space
+    :param lr_schedule: learning-rate schedule of the single optimiser
+    :param temperature: temperature of stochastic (``deterministic=False``) prediction
+    :param normalize_observations: standardise observations and goals with the dataset's statistics
+    :param optimizer_class: the optimiser (Adam by default, fused where the device supports it)
+    :param optimizer_kwargs: its arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        temperature: float = 1.0,
+        normalize_observations: bool = False,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: Optional[dict[str, Any]] = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=False,
+        )
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(f"action_space: expected a Box, found {action_space}")
+        if not temperature >= 0.0:
+            raise ValueError(f"temperature: expected a value >= 0, found {temperature!r}")
+        self.obs_dim, self.goal_dim = goal_space_dims(observation_space)
+        self.action_dim = int(np.prod(action_space.shape))
+        self.temperature = temperature
+        self.normalize_observations = normalize_observations
+        self._build_networks()
+        # Statistics travel with the weights (SB3 saves buffers in the state dict): prediction needs no dataset.
+        for name, dim in (("obs", self.obs_dim), ("goal", self.goal_dim)):
+            self.register_buffer(f"{name}_mean", th.zeros(dim))
+            self.register_buffer(f"{name}_std", th.ones(dim))
+        self.register_buffer("action_low", th.as_tensor(action_space.low, dtype=th.float32).reshape(-1))
+        self.register_buffer("action_high", th.as_tensor(action_space.high, dtype=th.float32).reshape(-1))
+        params = [p for name, p in self.named_parameters() if not name.startswith("target_")]
+        kwargs = dict(self.optimizer_kwargs)
+        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW):
+            # One fused kernel instead of a dozen per parameter (measured in benchmarks/RESULTS.md).
+            kwargs.setdefault("fused", True)
+        self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **kwargs)
+
+    def _build_networks(self) -> None:
+        raise NotImplementedError
+
+    # ---- statistics and input scaling -------------------------------------------------------------------
+    @th.no_grad()
+    def set_statistics(self, dataset: GoalDataset) -> None:
+        """Store the dataset's means and standard deviations as buffers (used with ``normalize_observations``)."""
+        if dataset.obs_dim != self.obs_dim or dataset.goal_dim != self.goal_dim:
+            raise ValueError(
+                f"dataset: expected obs_dim={self.obs_dim} and goal_dim={self.goal_dim} (the model's), "
+                f"found obs_dim={dataset.obs_dim} and goal_dim={dataset.goal_dim}"
+            )
+        if self.normalize_observations:
+            for name, x in (("obs", dataset.observations), ("goal", dataset.achieved_goals)):
+                mean, std = mean_std(x)
+                getattr(self, f"{name}_mean").copy_(mean)
+                getattr(self, f"{name}_std").copy_(std)
+
+    def scale_obs(self, obs: th.Tensor) -> th.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
+
+    def scale_goal(self, goal: th.Tensor) -> th.Tensor:
+        return (goal - self.goal_mean) / self.goal_std
+
+    def clip_actions(self, actions: th.Tensor) -> th.Tensor:
+        return th.maximum(th.minimum(actions, self.action_high), self.action_low)
+
+    # ---- prediction helpers -----------------------------------------------------------------------------
+    def _as_batch(self, observation: Union[dict[str, np.ndarray], Any]) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(obs [n, obs_dim], goal [n, goal_dim], unbatched)`` as float32, or a ValueError naming the key."""
+        if not isinstance(observation, dict):
+            raise ValueError(
+                "observation: expected a dict with 'observation' and 'desired_goal' (a goal env), "
+                f"found {type(observation).__name__}"
+            )
+        arrays = []
+        for key, dim in (("observation", self.obs_dim), ("desired_goal", self.goal_dim)):
+            if key not in observation:
+                raise ValueError(f"observation: expected key {key!r}, found keys {sorted(observation)}")
+            x = np.asarray(observation[key], dtype=np.float32)
+            if x.ndim not in (1, 2) or x.shape[-1] != dim:
+                raise ValueError(f"observation[{key!r}]: expected shape ({dim},) or (n_envs, {dim}), found {x.shape}")
+            arrays.append(x)
+        obs, goal = arrays
+        unbatched = obs.ndim == 1
+        obs, goal = np.atleast_2d(obs), np.atleast_2d(goal)
+        if len(obs) != len(goal):
+            raise ValueError(f"observation['desired_goal']: expected {len(obs)} rows, found {len(goal)}")
+        return obs, goal, unbatched
+
+    def _sample(self, head: ConditionalHead, context: th.Tensor, deterministic: bool) -> th.Tensor:
+        if deterministic:
+            return head.deterministic(context)
+        return head.sample(context, temperature=self.temperature)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        # BasePolicy.load rebuilds from these: our constructors take an lr schedule and no normalize_images.
+        data.pop("normalize_images", None)
+        data.update(
+            lr_schedule=ConstantSchedule(float(self.optimizer.param_groups[0]["lr"])),
+            temperature=self.temperature,
+            normalize_observations=self.normalize_observations,
+            optimizer_class=self.optimizer_class,
+            optimizer_kwargs=self.optimizer_kwargs,
+        )
+        return data
