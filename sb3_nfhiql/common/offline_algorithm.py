@@ -138,6 +138,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.sampling = sampling
         self.max_grad_norm = max_grad_norm
         self.compile_losses = compile_losses
+        # Random streams saved with a checkpoint (empty: nothing to restore).
+        self.sampler_rng_state = th.zeros(0, dtype=th.uint8)
+        self.torch_rng_state = th.zeros(0, dtype=th.uint8)
         self._loss_fn: Optional[Any] = None
         self.dataset_kwargs = dict(dataset_kwargs or {})
         # Kept so that a loaded model can reload the same data by name; the data itself is never pickled.
@@ -172,8 +175,20 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         assert dataset is not None
         self.check_dataset(dataset)
         self.dataset = dataset
-        self.policy.set_statistics(dataset)
+        if self.num_timesteps == 0:
+            # A trained model keeps the statistics it was trained with (they are part of its input scaling).
+            self.policy.set_statistics(dataset)
         self.sampler = GoalRelabelSampler(dataset, self.sampling, self.device, seed=0 if self.seed is None else self.seed)
+        self._restore_rng()
+
+    def _restore_rng(self) -> None:
+        """Resume the sampler's and torch's random streams where a loaded checkpoint left them."""
+        if self.sampler is None or not self.torch_rng_state.numel():
+            return
+        if self.sampler_rng_state.numel():
+            self.sampler.generator.set_state(self.sampler_rng_state)
+        th.set_rng_state(self.torch_rng_state)
+        self.sampler_rng_state, self.torch_rng_state = th.zeros(0, dtype=th.uint8), th.zeros(0, dtype=th.uint8)
 
     def check_dataset(self, dataset: GoalDataset) -> None:
         obs_space = self.observation_space
@@ -202,7 +217,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         return [*super()._excluded_save_params(), "dataset", "sampler", "_dataset_only_env", "_loss_fn"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer"], []
+        # The random streams travel too, so that load + learn(reset_num_timesteps=False) continues bit for bit.
+        return ["policy", "policy.optimizer"], ["sampler_rng_state", "torch_rng_state"]
 
     # ---- training ---------------------------------------------------------------------------------------
     def compute_losses(self, batch: Any) -> tuple[th.Tensor, dict[str, th.Tensor]]:
@@ -347,6 +363,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         bad = [n for n, p in self.policy.named_parameters() if not bool(th.isfinite(p).all())]
         if bad:
             raise NonFiniteError(f"refusing to save: parameters {bad[:3]} are non-finite")
+        if self.sampler is not None:
+            self.sampler_rng_state = self.sampler.generator.get_state()
+        self.torch_rng_state = th.get_rng_state()
         if not isinstance(path, (str, os.PathLike)):
             return super().save(path, exclude, include)
         path = pathlib.Path(path)
@@ -386,4 +405,6 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                     f"{'a corrupted member ' + repr(broken) if broken else sorted(names)}"
                 )
             path = p
-        return super().load(path, env=env, device=device, **kwargs)
+        model = super().load(path, env=env, device=device, **kwargs)
+        model._restore_rng()  # when the dataset came in through kwargs, the sampler exists already
+        return model
