@@ -46,3 +46,17 @@ cube-single-play-v0:
 
 scene-play-v0:
   subgoal_steps: 10
+pointmaze-medium-navigate-v0@cpu:
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+pointmaze-large-navigate-v0@cpu:
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
+

@@ -49,3 +49,35 @@ cube-single-play-v0:
 
 scene-play-v0:
   subgoal_steps: 10
+pointmaze-medium-navigate-v0@cpu:
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
+
+pointmaze-large-navigate-v0@cpu:
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
+
+antmaze-medium-navigate-v0@authors:
+  batch_size: 256
+  expectile: 0.9
+  high_alpha: 0.3
+  low_alpha: 0.3
+  subgoal_steps: 40
+  subgoal_space: state
+  policy_kwargs: "dict(value_hidden=(512, 512, 512), optimizer_class=th.optim.AdamW, high_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64), low_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64))"
+
+cube-single-play-v0@authors:
+  batch_size: 256
+  expectile: 0.9
+  high_alpha: 0.3
+  low_alpha: 0.3
+  subgoal_steps: 40
+  subgoal_space: state
+  policy_kwargs: "dict(value_hidden=(512, 512, 512), optimizer_class=th.optim.AdamW, high_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64), low_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64))"
+

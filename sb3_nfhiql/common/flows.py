@@ -58,7 +58,7 @@ class AffineCoupling(nn.Module):
         shift, log_scale = self.net(torch.cat([kept, features], -1)).chunk(2, -1)
         if self.log_scale_bound is not None:
             log_scale = self.log_scale_bound * torch.tanh(log_scale / self.log_scale_bound)
-        if log_scale.numel():  # a shape check: an empty batch has no maximum
+        if self.training and log_scale.numel():  # logged in training only; an empty batch has no maximum
             self.last_max_log_scale = log_scale.detach().abs().amax()
         return shift, log_scale
 

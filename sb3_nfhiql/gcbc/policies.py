@@ -83,7 +83,8 @@ class GCBCPolicy(GoalConditionedPolicy):
         :param observation: Dict with ``observation`` and ``desired_goal``, unbatched or ``(n_envs, dim)``
         :return: actions (float32, within the action bounds) and ``state``
         """
-        self.set_training_mode(False)
+        if self.training:  # walking the module tree costs more than the actors themselves at batch 1
+            self.set_training_mode(False)
         obs_np, goal_np, unbatched = self._as_batch(observation)
         obs = th.as_tensor(obs_np, device=self.device)
         goal = th.as_tensor(goal_np, device=self.device)

@@ -157,7 +157,8 @@ class NFHIQLPolicy(GoalConditionedPolicy):
 
         :return: actions and the next state (pass it back, as with RecurrentPPO)
         """
-        self.set_training_mode(False)
+        if self.training:  # walking the module tree costs more than the actors themselves at batch 1
+            self.set_training_mode(False)
         obs_np, goal_np, unbatched = self._as_batch(observation)
         n = len(obs_np)
         if state is None:

@@ -1,0 +1,52 @@
+# GCIQL hyperparameters (rl-zoo format; ENV@PRESET entries list what differs from ENV).
+# Reference entries: OGBench's impls/agents/gciql.py sizes (3x512 MLPs, LayerNorm in critic and value, batch 1024)
+# with the AWR actor of the paper's GCIQL baseline (OGBench's gciql uses expectile 0.9 and a DDPG+BC actor).
+
+default:
+  n_timesteps: 1000000
+  policy: MultiInputPolicy
+  learning_rate: 0.0003
+  batch_size: 1024
+  discount: 0.99
+  actor_p_curgoal: 0.0
+  actor_p_trajgoal: 1.0
+  actor_p_randomgoal: 0.0
+  eval_episodes: 50
+  tau: 0.005
+  expectile: 0.7
+  alpha: 3.0
+  value_p_curgoal: 0.2
+  value_p_trajgoal: 0.5
+  value_p_randomgoal: 0.3
+  policy_kwargs: "dict(value_hidden=(512, 512, 512), actor_kwargs=dict(hidden=(512, 512, 512)))"
+
+pointmaze-medium-navigate-v0: {}
+
+pointmaze-large-navigate-v0: {}
+
+antmaze-medium-navigate-v0: {}
+
+antmaze-large-navigate-v0: {}
+
+antsoccer-medium-navigate-v0: {}
+
+antsoccer-arena-navigate-v0: {}
+
+cube-single-play-v0: {}
+
+scene-play-v0: {}
+
+pointmaze-medium-navigate-v0@cpu:
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+pointmaze-large-navigate-v0@cpu:
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
