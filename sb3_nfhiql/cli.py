@@ -182,7 +182,9 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     params_dir = run_dir / env_id
     params_dir.mkdir(parents=True, exist_ok=True)
     (params_dir / "config.yml").write_text(yaml.safe_dump({**hp.raw, "entry": hp.entry}, sort_keys=True))
-    (params_dir / "args.yml").write_text(yaml.safe_dump({k: v for k, v in sorted(vars(args).items()) if k != "func"}))
+    # env_kwargs as rl-zoo's enjoy reads them from args.yml
+    saved_args = {**{k: v for k, v in sorted(vars(args).items()) if k != "func"}, "env_kwargs": hp.env_kwargs or None}
+    (params_dir / "args.yml").write_text(yaml.safe_dump(saved_args))
     print(f"Run folder: {run_dir}  (entry {hp.entry!r} of {conf})")
 
     source = args.dataset or hp.dataset or env_id

@@ -120,7 +120,8 @@ def dataset_name_to_env_id(name: str) -> str:
     """
     _import_ogbench()
     name = _strip_namespace(name)
-    if name in gym.registry:
+    # Our own registrations (rl-zoo aliases of dataset names) point back here, not to OGBench.
+    if name in gym.registry and "sb3_nfhiql" not in _entry_point(name):
         return name
     splits = name.split("-")
     if "singletask" in splits:

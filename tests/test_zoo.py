@@ -1,0 +1,65 @@
+"""rl-zoo3's own ExperimentManager and enjoy, driven through sb3_nfhiql.zoo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rl_zoo3")
+
+from sb3_nfhiql import NFHIQL  # noqa: E402
+from sb3_nfhiql.zoo import main, prepare_train_argv  # noqa: E402
+
+ENV = "pointmaze-medium-navigate-v0"
+
+
+@pytest.fixture()
+def tiny_conf(tmp_path, monkeypatch):
+    from sb3_nfhiql.datasets import builtin_dataset_path
+
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
+    data = builtin_dataset_path(ENV, num_episodes=2, episode_length=201, verbose=0)
+    conf = tmp_path / "conf.yml"
+    conf.write_text(
+        f"{ENV}:\n  n_timesteps: 40\n  batch_size: 32\n  subgoal_steps: 5\n  dataset: {data}\n"
+        "  eval_episodes: 1\n  env_kwargs:\n    time_limit: 15\n"
+        '  policy_kwargs: "dict(value_hidden=(32, 32), high_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)), '
+        'low_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)))"\n'
+    )
+    return conf
+
+
+def test_yaml_env_kwargs_reach_the_eval_env(tiny_conf) -> None:
+    argv = prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf)])
+    assert argv[argv.index("--eval-env-kwargs") + 1] == "time_limit:15"
+    assert argv[argv.index("--eval-episodes") + 1] == "5"
+    assert str(tiny_conf) not in argv  # replaced by the resolved one-entry file
+
+
+def test_zoo_train_then_load_and_enjoy(tiny_conf, tmp_path, capsys) -> None:
+    logs = tmp_path / "logs"
+    main(["train", "--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf), "-f", str(logs), "--eval-freq", "20",
+          "--seed", "0", "--device", "cpu"])
+    run = logs / "nfhiql" / f"{ENV}_1"
+    assert (run / f"{ENV}.zip").exists() and (run / "evaluations.npz").exists()
+    evaluations = np.load(run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [20, 40]
+    assert "successes" in evaluations.files, "the zoo's EvalCallback logs success from info['is_success']"
+    model = NFHIQL.load(run / f"{ENV}.zip")
+    assert model.num_timesteps == 40
+    main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "20", "--deterministic",
+          "--device", "cpu"])
+    assert "Atari" not in capsys.readouterr().err
+
+
+def test_zoo_enjoy_loads_a_run_of_our_cli(tmp_path, monkeypatch) -> None:
+    from sb3_nfhiql.cli import main as cli
+
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
+    logs = tmp_path / "logs"
+    cli(["train", "--env", ENV, "-n", "10", "--dataset-episodes", "2", "--eval-freq", "0", "--no-final-eval",
+         "--no-progress", "-f", str(logs), "-params", "batch_size:16",
+         "policy_kwargs:dict(value_hidden=(16,), high_actor_kwargs=dict(n_couplings=1, hidden=(8,)), "
+         "low_actor_kwargs=dict(n_couplings=1, hidden=(8,)))"])
+    main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "5", "--device", "cpu",
+          "--env-kwargs", "time_limit:5"])
