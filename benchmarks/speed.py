@@ -16,6 +16,7 @@ import json
 import pathlib
 import platform
 import statistics
+import tempfile
 import time
 from typing import Any, Callable
 
@@ -25,6 +26,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_nfhiql.algos import get_algo
 from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 
 SIZES = {
     # OGBench's defaults at antmaze-medium shapes.
@@ -98,10 +100,13 @@ def measure(algo: str, size_name: str, steps: int, device: th.device, calib: flo
     batch = {"observation": ds.observations[:64], "desired_goal": ds.observations[100:164]}
     predict_1 = 1000 * statistics.median(timed(lambda: model.predict(one, deterministic=True), 300, 30, device))
     predict_64 = 1000 * statistics.median(timed(lambda: model.predict(batch, deterministic=True), 100, 10, device))
+    with tempfile.TemporaryDirectory() as tmp:
+        exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
+    numpy_1 = 1000 * statistics.median(timed(lambda: exported.predict(one), 300, 30, th.device("cpu")))
     return {
         "algo": algo, "size": size_name, "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
         "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
-        "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64,
+        "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64, "numpy_predict_1_ms": numpy_1,
     }
 
 
@@ -127,16 +132,18 @@ def main() -> None:
                 print(
                     f"{algo:8s} {size:7s} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
                     f" = {row['calib_matmuls_per_step']:6.1f} calib ({calib:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
-                    f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms, sampler {row['sampler_ms']:.3f} ms",
+                    f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms (numpy 1: {row['numpy_predict_1_ms']:.2f}),"
+                    f" sampler {row['sampler_ms']:.3f} ms",
                     flush=True,
                 )
-    header = "| algo | size | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) | predict 64 (ms) | sampler (ms) |"
-    print("\n" + header + "\n" + "|---" * 11 + "|")
+    header = ("| algo | size | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
+              "| predict 64 (ms) | NumPy predict 1 (ms) | sampler (ms) |")
+    print("\n" + header + "\n" + "|---" * 12 + "|")
     for r in rows:
         print(
             f"| {r['algo']} | {r['size']} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
             f"{r['calib_matmuls_per_step']:.1f} | {r['gflop_per_step']:.1f} | {r['gflops']:.0f} | {r['predict_1_ms']:.2f} | "
-            f"{r['predict_64_ms']:.2f} | {r['sampler_ms']:.3f} |"
+            f"{r['predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | {r['sampler_ms']:.3f} |"
         )
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

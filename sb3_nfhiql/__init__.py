@@ -5,16 +5,25 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
-from sb3_nfhiql.common.flows import ConditionalRealNVP
-from sb3_nfhiql.common.heads import DiagGaussianHead
-from sb3_nfhiql.common.loaders import load_dataset
-from sb3_nfhiql.gcbc import GCBC
-from sb3_nfhiql.gciql import GCIQL
-from sb3_nfhiql.hiql import HIQL
-from sb3_nfhiql.nfgciql import NFGCIQL
-from sb3_nfhiql.nfhiql import NFHIQL
 from sb3_nfhiql.version import __version__
+
+try:
+    import torch  # noqa: F401
+except ImportError:  # a deployment board with NumPy only: sb3_nfhiql.deploy.NumpyPolicy still works
+    _TORCH = False
+else:
+    _TORCH = True
+
+if _TORCH:
+    from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
+    from sb3_nfhiql.common.flows import ConditionalRealNVP
+    from sb3_nfhiql.common.heads import DiagGaussianHead
+    from sb3_nfhiql.common.loaders import load_dataset
+    from sb3_nfhiql.gcbc import GCBC
+    from sb3_nfhiql.gciql import GCIQL
+    from sb3_nfhiql.hiql import HIQL
+    from sb3_nfhiql.nfgciql import NFGCIQL
+    from sb3_nfhiql.nfhiql import NFHIQL
 
 # Environment code imports MuJoCo and OGBench: loaded on first use so that training alone stays light.
 _LAZY = {

@@ -15,6 +15,7 @@ from stable_baselines3.common.utils import ConstantSchedule
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.flows import ConditionalRealNVP
 from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
+from sb3_nfhiql.common.hierarchy import as_goal_batch
 
 ACTOR_HEADS = ("flow", "gaussian")
 
@@ -130,25 +131,7 @@ class GoalConditionedPolicy(BasePolicy):
     # ---- prediction helpers -----------------------------------------------------------------------------
     def _as_batch(self, observation: Union[dict[str, np.ndarray], Any]) -> tuple[np.ndarray, np.ndarray, bool]:
         """``(obs [n, obs_dim], goal [n, goal_dim], unbatched)`` as float32, or a ValueError naming the key."""
-        if not isinstance(observation, dict):
-            raise ValueError(
-                "observation: expected a dict with 'observation' and 'desired_goal' (a goal env), "
-                f"found {type(observation).__name__}"
-            )
-        arrays = []
-        for key, dim in (("observation", self.obs_dim), ("desired_goal", self.goal_dim)):
-            if key not in observation:
-                raise ValueError(f"observation: expected key {key!r}, found keys {sorted(observation)}")
-            x = np.asarray(observation[key], dtype=np.float32)
-            if x.ndim not in (1, 2) or x.shape[-1] != dim:
-                raise ValueError(f"observation[{key!r}]: expected shape ({dim},) or (n_envs, {dim}), found {x.shape}")
-            arrays.append(x)
-        obs, goal = arrays
-        unbatched = obs.ndim == 1
-        obs, goal = np.atleast_2d(obs), np.atleast_2d(goal)
-        if len(obs) != len(goal):
-            raise ValueError(f"observation['desired_goal']: expected {len(obs)} rows, found {len(goal)}")
-        return obs, goal, unbatched
+        return as_goal_batch(observation, self.obs_dim, self.goal_dim)
 
     def _sample(self, head: ConditionalHead, context: th.Tensor, deterministic: bool) -> th.Tensor:
         if deterministic:

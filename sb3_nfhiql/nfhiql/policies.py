@@ -13,10 +13,9 @@ from stable_baselines3.common.type_aliases import Schedule
 
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.heads import ConditionalHead
+from sb3_nfhiql.common.hierarchy import PolicyState, hierarchical_step, initial_state
 from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, length_normalize
 from sb3_nfhiql.common.policies import ACTOR_HEADS, GoalConditionedPolicy, make_head, mean_std
-
-PolicyState = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 SUBGOAL_SPACES = ("rep", "state")
 
@@ -128,11 +127,7 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     # ---- prediction -------------------------------------------------------------------------------------
     def initial_state(self, n_envs: int) -> PolicyState:
         """Per-env ``(subgoal, steps held, goal it was planned for)``; NaN goals force a first plan."""
-        return (
-            np.zeros((n_envs, self.subgoal_dim), np.float32),
-            np.zeros(n_envs, np.int64),
-            np.full((n_envs, self.goal_dim), np.nan, np.float32),
-        )
+        return initial_state(n_envs, self.subgoal_dim, self.goal_dim)
 
     @th.no_grad()
     def propose_subgoal(self, obs: th.Tensor, goal: th.Tensor, deterministic: bool) -> th.Tensor:
@@ -160,26 +155,21 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)
         obs_np, goal_np, unbatched = self._as_batch(observation)
-        n = len(obs_np)
-        if state is None:
-            state = self.initial_state(n)
-        subgoal, held, planned_for = (np.array(s, copy=True) for s in state)
-        if len(subgoal) != n:
-            raise ValueError(f"state: expected {n} rows (one per env), found {len(subgoal)}")
-        replan = (held >= self.subgoal_update_interval) | (planned_for != goal_np).any(axis=1)
-        if episode_start is not None:
-            replan |= np.asarray(episode_start, dtype=bool).reshape(n)
-        obs = th.as_tensor(obs_np, device=self.device)
-        if replan.any():
-            rows = np.flatnonzero(replan)
-            goal = th.as_tensor(goal_np[rows], device=self.device)
-            subgoal[rows] = self.propose_subgoal(obs[rows], goal, deterministic).cpu().numpy()
-            held[rows] = 0
-            planned_for[rows] = goal_np[rows]
-        held += 1
-        actions = self.act(obs, th.as_tensor(subgoal, device=self.device), deterministic).cpu().numpy()
-        actions = actions.reshape((n, *self.action_space.shape))
-        return (actions[0] if unbatched else actions), (subgoal, held, planned_for)
+
+        def propose(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+            return self.propose_subgoal(self._tensor(obs), self._tensor(goal), deterministic).cpu().numpy()
+
+        def act(obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+            return self.act(self._tensor(obs), self._tensor(subgoal), deterministic).cpu().numpy()
+
+        actions, state = hierarchical_step(
+            obs_np, goal_np, state, episode_start, self.subgoal_update_interval, self.subgoal_dim, propose, act
+        )
+        actions = actions.reshape((len(obs_np), *self.action_space.shape))
+        return (actions[0] if unbatched else actions), state
+
+    def _tensor(self, x: np.ndarray) -> th.Tensor:
+        return th.as_tensor(x, device=self.device)
 
     def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:
         # Stateless one-step action (re-plans every call), for code that calls the policy as a module.

@@ -1,0 +1,224 @@
+"""Deployment without PyTorch: export a trained policy to one ``.npz`` and run it with NumPy alone.
+
+Robotics users run the policy on small boards, one observation at a time. There, eager PyTorch spends most of
+each call on per-operator overhead (an exact GELU on one row of 256 costs ~24 us; the whole NF-HIQL action
+~2 ms); the same arithmetic in NumPy takes a fraction of that (benchmarks/RESULTS.md). The export is the
+deterministic action (``u = 0`` through each flow, the mean of a Gaussian head) of the trained model;
+``tests/test_deploy.py`` checks it against the PyTorch policy.
+
+    from sb3_nfhiql.deploy import export_numpy, NumpyPolicy
+    export_numpy(model, "policy.npz")          # on the training machine
+    policy = NumpyPolicy("policy.npz")         # on the robot: numpy only
+    action, state = policy.predict(obs, state, episode_start)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Optional, Union
+
+import numpy as np
+
+try:  # exact GELU needs erf; SciPy's is fast, the fallback (Abramowitz-Stegun 7.1.26) is within 1.5e-7
+    from scipy.special import erf as _erf
+except ImportError:  # pragma: no cover - exercised on boards without SciPy
+
+    def _erf(x: np.ndarray) -> np.ndarray:
+        s, a = np.sign(x), np.abs(x)
+        t = 1.0 / (1.0 + 0.3275911 * a)
+        poly = ((((1.061405429 * t - 1.453152027) * t + 1.421413741) * t - 0.284496736) * t + 0.254829592) * t
+        return s * (1.0 - poly * np.exp(-a * a))
+
+
+FORMAT_VERSION = 1
+
+
+# ---- export (needs torch) ----------------------------------------------------------------------------------
+def _sequential_spec(seq: Any, prefix: str, arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    from torch import nn
+
+    layers: list[dict[str, Any]] = []
+    modules = [seq] if not isinstance(seq, nn.Sequential) else list(seq)
+    for i, layer in enumerate(modules):
+        name = f"{prefix}.{i}"
+        if isinstance(layer, nn.Linear):
+            arrays[name + ".w"] = layer.weight.detach().cpu().numpy().T.copy()
+            arrays[name + ".b"] = layer.bias.detach().cpu().numpy()
+            layers.append({"type": "linear", "name": name})
+        elif isinstance(layer, nn.LayerNorm):
+            arrays[name + ".w"] = layer.weight.detach().cpu().numpy()
+            arrays[name + ".b"] = layer.bias.detach().cpu().numpy()
+            layers.append({"type": "layer_norm", "name": name, "eps": layer.eps})
+        elif isinstance(layer, nn.GELU) and layer.approximate == "none":
+            layers.append({"type": "gelu"})
+        elif isinstance(layer, nn.Identity):
+            continue
+        else:
+            raise ValueError(f"{prefix}: cannot export layer {layer!r} (expected Linear, LayerNorm, GELU)")
+    return layers
+
+
+def _head_spec(head: Any, prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    import torch as th
+
+    from sb3_nfhiql.common.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
+    from sb3_nfhiql.common.heads import DiagGaussianHead
+
+    if isinstance(head, DiagGaussianHead):
+        return {
+            "type": "gaussian",
+            "trunk": _sequential_spec(head.trunk, f"{prefix}.trunk", arrays),
+            "mean": _sequential_spec(head.mean_layer, f"{prefix}.mean", arrays),
+        }
+    if not isinstance(head, ConditionalRealNVP):
+        raise ValueError(f"{prefix}: cannot export head {type(head).__name__}")
+    transforms = []
+    for k, t in enumerate(head.transforms):
+        name = f"{prefix}.t{k}"
+        if isinstance(t, AffineCoupling):
+            transforms.append({"type": "coupling", "split": t.split, "bound": t.log_scale_bound,
+                               "net": _sequential_spec(t.net, name, arrays)})
+        elif isinstance(t, Permutation):
+            arrays[name + ".order"] = t.order.cpu().numpy()
+            transforms.append({"type": "permutation", "name": name})
+        elif isinstance(t, LULinear):
+            with th.no_grad():
+                lower, upper = t.factors()
+                # forward: x solves x (L U)^T = u[P^-1]; one matrix product at run time
+                arrays[name + ".m"] = th.linalg.inv((lower @ upper).T.double()).float().cpu().numpy()
+            arrays[name + ".order"] = t.inverse_order.cpu().numpy()
+            transforms.append({"type": "lu", "name": name})
+        elif isinstance(t, TanhSquash):
+            transforms.append({"type": "tanh"})
+        else:
+            raise ValueError(f"{name}: cannot export transform {type(t).__name__}")
+    return {"type": "flow", "dim": head.dim, "encoder": _sequential_spec(head.context_encoder, f"{prefix}.enc", arrays),
+            "transforms": transforms}
+
+
+def export_numpy(model: Any, path: Union[str, os.PathLike]) -> str:
+    """Write the deterministic policy of an NFHIQL / HIQL / GCIQL / NFGCIQL / GCBC model (or its policy) to ``path``.
+
+    :param model: a trained algorithm or its policy
+    :param path: the ``.npz`` file (written to a temporary file, then renamed)
+    :return: the path written
+    """
+    policy = getattr(model, "policy", model)
+    arrays: dict[str, np.ndarray] = {}
+    for name in ("obs_mean", "obs_std", "goal_mean", "goal_std", "action_low", "action_high"):
+        arrays[name] = getattr(policy, name).detach().cpu().numpy()
+    if hasattr(policy, "high_actor"):
+        spec: dict[str, Any] = {
+            "kind": "hierarchical", "subgoal_space": policy.subgoal_space, "subgoal_dim": policy.subgoal_dim,
+            "subgoal_update_interval": policy.subgoal_update_interval,
+            "high": _head_spec(policy.high_actor, "high", arrays), "low": _head_spec(policy.low_actor, "low", arrays),
+        }
+        arrays["subgoal_mean"] = policy.subgoal_mean.cpu().numpy()
+        arrays["subgoal_std"] = policy.subgoal_std.cpu().numpy()
+    else:
+        spec = {"kind": "flat", "actor": _head_spec(policy.actor, "actor", arrays)}
+    spec.update(version=FORMAT_VERSION, obs_dim=policy.obs_dim, goal_dim=policy.goal_dim, action_dim=policy.action_dim)
+    arrays["__spec__"] = np.frombuffer(json.dumps(spec).encode(), dtype=np.uint8)
+    path = os.fspath(path)
+    if not path.endswith(".npz"):
+        path += ".npz"
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+    return path
+
+
+# ---- run (numpy only) --------------------------------------------------------------------------------------
+class NumpyPolicy:
+    """The exported policy, with SB3's ``predict`` (and, for hierarchical policies, the same per-env state as
+    ``NFHIQLPolicy.predict``: re-plan on episode start, goal change or every ``subgoal_update_interval`` steps).
+
+    :param path: a file written by :func:`export_numpy`
+    """
+
+    def __init__(self, path: Union[str, os.PathLike]) -> None:
+        with np.load(path) as data:
+            self.arrays = {k: data[k] for k in data.files}
+        self.spec = json.loads(self.arrays.pop("__spec__").tobytes().decode())
+        if self.spec.get("version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: expected format version {FORMAT_VERSION}, found {self.spec.get('version')}")
+        self.obs_dim, self.goal_dim = self.spec["obs_dim"], self.spec["goal_dim"]
+        a = self.arrays
+        self._obs_scale = (a["obs_mean"], a["obs_std"])
+        self._goal_scale = (a["goal_mean"], a["goal_std"])
+
+    # layers
+    def _sequential(self, layers: list[dict[str, Any]], x: np.ndarray) -> np.ndarray:
+        a = self.arrays
+        for layer in layers:
+            kind = layer["type"]
+            if kind == "linear":
+                x = x @ a[layer["name"] + ".w"] + a[layer["name"] + ".b"]
+            elif kind == "layer_norm":
+                mu = x.mean(-1, keepdims=True)
+                var = ((x - mu) ** 2).mean(-1, keepdims=True)
+                x = (x - mu) / np.sqrt(var + layer["eps"]) * a[layer["name"] + ".w"] + a[layer["name"] + ".b"]
+            else:  # exact GELU
+                x = 0.5 * x * (1.0 + _erf(x * np.float32(0.7071067811865476)))
+        return x.astype(np.float32, copy=False)
+
+    def _head_mode(self, head: dict[str, Any], context: np.ndarray) -> np.ndarray:
+        """The deterministic output: the mean of a Gaussian, ``f(0; c)`` of a flow."""
+        if head["type"] == "gaussian":
+            return self._sequential(head["mean"], self._sequential(head["trunk"], context))
+        features = self._sequential(head["encoder"], context)
+        x = np.zeros((len(context), head["dim"]), np.float32)
+        for t in head["transforms"]:
+            if t["type"] == "coupling":
+                split = t["split"]
+                kept, rest = x[:, :split], x[:, split:]
+                out = self._sequential(t["net"], np.concatenate([kept, features], axis=-1))
+                shift, log_scale = out[:, : out.shape[1] // 2], out[:, out.shape[1] // 2 :]
+                if t["bound"] is not None:
+                    log_scale = t["bound"] * np.tanh(log_scale / t["bound"])
+                x = np.concatenate([kept, rest * np.exp(log_scale) + shift], axis=-1)
+            elif t["type"] == "permutation":
+                x = x[:, self.arrays[t["name"] + ".order"]]
+            elif t["type"] == "lu":
+                x = x[:, self.arrays[t["name"] + ".order"]] @ self.arrays[t["name"] + ".m"]
+            else:
+                x = np.tanh(x)
+        return x
+
+    def _clip(self, actions: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(actions, self.arrays["action_low"]), self.arrays["action_high"])
+
+    def _propose(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        s = (obs - self._obs_scale[0]) / self._obs_scale[1]
+        g = (goal - self._goal_scale[0]) / self._goal_scale[1]
+        z = self._head_mode(self.spec["high"], np.concatenate([s, g], axis=-1))
+        if self.spec["subgoal_space"] == "rep":
+            z = z * (np.sqrt(z.shape[-1]) / (np.linalg.norm(z, axis=-1, keepdims=True) + 1e-6))
+        return z.astype(np.float32)
+
+    def _act(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+        s = (obs - self._obs_scale[0]) / self._obs_scale[1]
+        return self._clip(self._head_mode(self.spec["low"], np.concatenate([s, subgoal], axis=-1)))
+
+    def predict(
+        self,
+        observation: dict[str, np.ndarray],
+        state: Optional[tuple[np.ndarray, ...]] = None,
+        episode_start: Optional[np.ndarray] = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Optional[tuple[np.ndarray, ...]]]:
+        """Deterministic action(s) for a Dict observation, unbatched or ``(n_envs, dim)``."""
+        from sb3_nfhiql.common.hierarchy import as_goal_batch, hierarchical_step
+
+        obs, goal, unbatched = as_goal_batch(observation, self.obs_dim, self.goal_dim)
+        if self.spec["kind"] == "flat":
+            s = (obs - self._obs_scale[0]) / self._obs_scale[1]
+            g = (goal - self._goal_scale[0]) / self._goal_scale[1]
+            actions = self._clip(self._head_mode(self.spec["actor"], np.concatenate([s, g], axis=-1)))
+        else:
+            actions, state = hierarchical_step(
+                obs, goal, state, episode_start, self.spec["subgoal_update_interval"], self.spec["subgoal_dim"],
+                self._propose, self._act,
+            )
+        return (actions[0] if unbatched else actions), state

@@ -1,0 +1,85 @@
+"""The NumPy export reproduces the PyTorch policy's deterministic actions, state included, without torch."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_nfhiql import GCBC, GCIQL, HIQL, NFGCIQL, NFHIQL
+from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
+from test_nfhiql import goal_obs
+
+FLOW = dict(n_couplings=3, hidden=(32, 32))
+
+
+def perturbed(model):
+    """Trained-looking weights: the flows' zero-initialised last layers would hide errors in the export."""
+    g = th.Generator().manual_seed(0)
+    with th.no_grad():
+        for p in model.policy.parameters():
+            p.add_(0.1 * th.randn(p.shape, generator=g))
+    return model
+
+
+CASES = {
+    "nfhiql-reverse": (NFHIQL, dict(value_hidden=(32,), high_actor_kwargs=FLOW, low_actor_kwargs=FLOW)),
+    "nfhiql-lu-encoder-squash": (NFHIQL, dict(
+        value_hidden=(32,), high_actor_kwargs=dict(FLOW, permutation="lu", context_encoder=(16,), context_features=8),
+        low_actor_kwargs=dict(FLOW, permutation="random", layer_norm=True, squash=True))),
+    "nfhiql-state-subgoals": (NFHIQL, dict(value_hidden=(32,), high_actor_kwargs=FLOW, low_actor_kwargs=FLOW,
+                                           normalize_observations=True)),
+    "hiql": (HIQL, dict(value_hidden=(32,), high_actor_kwargs=dict(hidden=(32, 32)), low_actor_kwargs=dict(hidden=(32,)))),
+    "gciql": (GCIQL, dict(value_hidden=(32,), actor_kwargs=dict(hidden=(32, 32)))),
+    "nfgciql": (NFGCIQL, dict(value_hidden=(32,), actor_kwargs=FLOW)),
+    "gcbc": (GCBC, dict(actor_kwargs=dict(hidden=(32,), layer_norm=True))),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_numpy_policy_matches_torch(case, small_point_dataset, tmp_path) -> None:
+    cls, policy_kwargs = CASES[case]
+    extra = dict(subgoal_space="state") if case == "nfhiql-state-subgoals" else {}
+    if cls in (NFHIQL, HIQL):
+        policy_kwargs = dict(policy_kwargs, subgoal_update_interval=2)
+    model = perturbed(cls(dataset=small_point_dataset, seed=0, policy_kwargs=policy_kwargs, **extra))
+    path = export_numpy(model, tmp_path / "policy")
+    policy = NumpyPolicy(path)
+    torch_state = numpy_state = None
+    for t in range(5):
+        obs = goal_obs(small_point_dataset, np.arange(4) + 10 * t, np.arange(50, 54))
+        start = np.array([t == 0, t == 0, t == 3, False])
+        expected, torch_state = model.predict(obs, torch_state, start, deterministic=True)
+        actions, numpy_state = policy.predict(obs, numpy_state, start)
+        np.testing.assert_allclose(actions, expected, atol=2e-5, rtol=1e-4)
+        if torch_state is not None:
+            for a, b in zip(torch_state, numpy_state):
+                np.testing.assert_allclose(a, b, atol=2e-5, rtol=1e-4)
+    one, _ = policy.predict({k: v[0] for k, v in goal_obs(small_point_dataset, [0], [9]).items()})
+    assert one.shape == (2,)
+
+
+def test_runs_without_torch(small_point_dataset, tmp_path) -> None:
+    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-reverse"][1]))
+    path = export_numpy(model, tmp_path / "policy.npz")
+    obs = goal_obs(small_point_dataset, np.arange(2), np.arange(30, 32))
+    expected, _ = model.predict(obs, deterministic=True)
+    script = textwrap.dedent(f"""
+        import sys, numpy as np
+        class Block:
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in ("torch", "gymnasium", "stable_baselines3", "scipy"):
+                    raise ImportError("blocked: " + name)
+        sys.meta_path.insert(0, Block())
+        from sb3_nfhiql.deploy import NumpyPolicy
+        policy = NumpyPolicy({str(path)!r})
+        obs = {{"observation": np.array({obs['observation'].tolist()}, np.float32),
+                "desired_goal": np.array({obs['desired_goal'].tolist()}, np.float32)}}
+        print(repr(policy.predict(obs)[0].tolist()))
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    np.testing.assert_allclose(np.array(eval(out)), expected, atol=1e-5)
