@@ -52,7 +52,11 @@ def ivl_value_loss(
     return loss, adv
 
 
-def awr_weights(adv: th.Tensor, alpha: float, max_weight: float = 100.0) -> th.Tensor:
+# The clip of the AWR weights (HIQL, OGBench, the paper): exp(alpha * A) <= 100.
+MAX_AWR_WEIGHT = 100.0
+
+
+def awr_weights(adv: th.Tensor, alpha: float, max_weight: float = MAX_AWR_WEIGHT) -> th.Tensor:
     """``w = min(exp(alpha * A), max_weight)``."""
     return th.exp(alpha * adv).clamp_max(max_weight)
 

@@ -52,6 +52,20 @@ class GradientStepProgressBar(ProgressBarCallback):
         return True
 
 
+def check_open_unit(**values: float) -> None:
+    """A ValueError naming the first argument outside (0, 1)."""
+    for name, value in values.items():
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
+
+
+def check_non_negative(**values: float) -> None:
+    """A ValueError naming the first argument below 0 (or NaN)."""
+    for name, value in values.items():
+        if not value >= 0.0:
+            raise ValueError(f"{name}: expected a value >= 0, found {value!r}")
+
+
 class DatasetOnlyEnv(gym.Env):
     """Stands in for the missing simulator: it has the model's spaces and refuses to be stepped.
 

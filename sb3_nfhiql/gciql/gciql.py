@@ -11,14 +11,12 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import awr_loss, awr_weights, expectile_weight, weight_stats
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_loss, awr_weights, expectile_weight, weight_stats
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm, check_non_negative, check_open_unit
 from sb3_nfhiql.gcbc.gcbc import FLAT_SUBGOAL_STEPS
 from sb3_nfhiql.gciql.policies import GCIQLPolicy
 
 SelfGCIQL = TypeVar("SelfGCIQL", bound="GCIQL")
-
-MAX_AWR_WEIGHT = 100.0
 
 
 class GCIQL(OfflineGoalAlgorithm):
@@ -92,11 +90,8 @@ class GCIQL(OfflineGoalAlgorithm):
         seed: Optional[int] = None,
         _init_setup_model: bool = True,
     ) -> None:
-        for name, value in (("tau", tau), ("expectile", expectile)):
-            if not 0.0 < value < 1.0:
-                raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
-        if not alpha >= 0.0:
-            raise ValueError(f"alpha: expected a value >= 0, found {alpha!r}")
+        check_open_unit(tau=tau, expectile=expectile)
+        check_non_negative(alpha=alpha)
         sampling = GoalSampling(
             discount=discount,
             subgoal_steps=FLAT_SUBGOAL_STEPS,

@@ -11,13 +11,11 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import awr_loss, awr_weights, ivl_value_loss, weight_stats
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_loss, awr_weights, ivl_value_loss, weight_stats
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm, check_non_negative, check_open_unit
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
 
 SelfNFHIQL = TypeVar("SelfNFHIQL", bound="NFHIQL")
-
-MAX_AWR_WEIGHT = 100.0
 
 
 class NFHIQL(OfflineGoalAlgorithm):
@@ -95,12 +93,8 @@ class NFHIQL(OfflineGoalAlgorithm):
         seed: Optional[int] = None,
         _init_setup_model: bool = True,
     ) -> None:
-        for name, value in (("tau", tau), ("expectile", expectile)):
-            if not 0.0 < value < 1.0:
-                raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
-        for name, value in (("high_alpha", high_alpha), ("low_alpha", low_alpha)):
-            if not value >= 0.0:
-                raise ValueError(f"{name}: expected a value >= 0, found {value!r}")
+        check_open_unit(tau=tau, expectile=expectile)
+        check_non_negative(high_alpha=high_alpha, low_alpha=low_alpha)
         if not (isinstance(rep_dim, int) and rep_dim >= 1):
             raise ValueError(f"rep_dim: expected an integer >= 1, found {rep_dim!r}")
         sampling = GoalSampling(
