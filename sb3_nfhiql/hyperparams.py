@@ -6,6 +6,7 @@ import dataclasses
 import inspect
 import os
 import pathlib
+import sys
 from typing import Any, Optional, Union
 
 import torch as th
@@ -142,8 +143,8 @@ def read_hyperparams(
 
 
 def default_config_path(algo: str) -> pathlib.Path:
-    """``zoo_configs/<algo>.yml`` beside the package (a source checkout) or inside it (an installed wheel)."""
-    for folder in (CONFIG_DIR, pathlib.Path(__file__).resolve().parent / "zoo_configs"):
+    """``zoo_configs/<algo>.yml`` beside the package (a source checkout) or under ``<prefix>/share`` (a wheel)."""
+    for folder in (CONFIG_DIR, pathlib.Path(sys.prefix) / "share" / "sb3_nfhiql" / "zoo_configs"):
         candidate = folder / f"{algo}.yml"
         if candidate.exists():
             return candidate

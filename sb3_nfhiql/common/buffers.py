@@ -104,6 +104,11 @@ class GoalRelabelSampler:
     def seed(self, seed: int) -> None:
         self.generator.manual_seed(int(seed))
 
+    @staticmethod
+    def _take(x: th.Tensor, idx: th.Tensor) -> th.Tensor:
+        # index_select is several times faster than advanced indexing (x[idx]) for row gathers on CPU.
+        return th.index_select(x, 0, idx)
+
     def _rand(self, n: int) -> th.Tensor:
         return th.rand(n, generator=self.generator, device=self.device)
 
@@ -112,7 +117,7 @@ class GoalRelabelSampler:
 
     def _trajectory_goals(self, idx: th.Tensor, geometric: bool) -> th.Tensor:
         """A later row of the same episode: ``idx + Geom(1 - discount)`` clipped at the end, or uniform over the rest."""
-        final = self.final[idx]
+        final = self._take(self.final, idx)
         if geometric:
             # Inverse CDF of the geometric law on {1, 2, ...}.
             u = self._rand(len(idx)).clamp_min_(1e-12)
@@ -134,10 +139,10 @@ class GoalRelabelSampler:
     def sample_indices(self, batch_size: int) -> dict[str, th.Tensor]:
         """The row indices behind one batch (exposed for tests and for other algorithms' batches)."""
         s = self.sampling
-        idx = self.valid[self._randint(len(self.valid), batch_size)]
+        idx = self._take(self.valid, self._randint(len(self.valid), batch_size))
         value_goal = self._goal_indices(idx, s.value_p_curgoal, s.value_p_trajgoal, s.value_geom_sample)
         actor_goal = self._goal_indices(idx, s.actor_p_curgoal, s.actor_p_trajgoal, s.actor_geom_sample)
-        final = self.final[idx]
+        final = self._take(self.final, idx)
         ahead = idx + s.subgoal_steps
         # A random actor goal may lie in another episode: then the subgoal target stays in this one.
         same_episode = (actor_goal >= idx) & (actor_goal <= final)
@@ -155,15 +160,17 @@ class GoalRelabelSampler:
         i = self.sample_indices(batch_size)
         idx = i["idx"]
         success = (idx == i["value_goal"]).to(th.float32)
+        take = self._take
+        targets = take(self.goals, i["high_target"])
         return GoalBatch(
-            observations=self.observations[idx],
-            next_observations=self.observations[idx + 1],
-            actions=self.actions[idx],
-            value_goals=self.goals[i["value_goal"]],
+            observations=take(self.observations, idx),
+            next_observations=take(self.observations, idx + 1),
+            actions=take(self.actions, idx),
+            value_goals=take(self.goals, i["value_goal"]),
             rewards=success - 1.0,
             masks=1.0 - success,
-            low_actor_goals=self.goals[i["low_goal"]],
-            high_actor_goals=self.goals[i["high_goal"]],
-            high_actor_targets=self.goals[i["high_target"]],
-            high_actor_target_observations=self.observations[i["high_target"]],
+            low_actor_goals=take(self.goals, i["low_goal"]),
+            high_actor_goals=take(self.goals, i["high_goal"]),
+            high_actor_targets=targets,
+            high_actor_target_observations=targets if self.goals is self.observations else take(self.observations, i["high_target"]),
         )
