@@ -28,7 +28,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation task")
-    p.add_argument("--n-eval-envs", type=int, default=1, help="parallel envs per evaluation task")
+    p.add_argument("--n-eval-envs", type=int, default=None, help="envs per evaluation task (default: one per episode, up to 10)")
     p.add_argument("--eval-env-kwargs", type=str, nargs="*", default=None, help="key:value passed to the eval env")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-v", "--verbose", type=int, default=1)
@@ -175,8 +175,9 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=_kv(args.hyperparams))
     eval_env_kwargs = {**hp.env_kwargs, **_kv(args.eval_env_kwargs)}
     n_timesteps = args.n_timesteps if args.n_timesteps is not None else hp.n_timesteps
-    eval_freq = args.eval_freq if args.eval_freq is not None else max(n_timesteps // 10, 1)
+    eval_freq = args.eval_freq if args.eval_freq is not None else max(n_timesteps // 4, 1)
     eval_episodes = args.eval_episodes if args.eval_episodes is not None else int(hp.raw.get("eval_episodes", 10))
+    n_eval_envs = args.n_eval_envs or min(eval_episodes, 10)
 
     run_dir = next_run_dir(args.log_folder, args.algo, env_id)
     params_dir = run_dir / env_id
@@ -190,12 +191,13 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     source = args.dataset or hp.dataset or env_id
     dataset_kwargs = dict(hp.algo_kwargs.pop("dataset_kwargs", {}) or {})
     episodes = args.dataset_episodes or dataset_kwargs.pop("generate_episodes", None)
-    if episodes is not None:
-        from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path
+    from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path
 
-        if source not in BUILTIN_DATASETS:
-            raise ValueError(f"--dataset-episodes: expected a built-in dataset name, found {source!r}")
-        source = builtin_dataset_path(source, num_episodes=episodes, verbose=args.verbose)
+    if episodes is not None and source not in BUILTIN_DATASETS:
+        raise ValueError(f"--dataset-episodes: expected a built-in dataset name, found {source!r}")
+    if source in BUILTIN_DATASETS:
+        # Generated on first use, by as many processes as there are cores.
+        source = builtin_dataset_path(source, num_episodes=episodes, n_workers=min(os.cpu_count() or 1, 4), verbose=args.verbose)
     dataset = load_dataset(source, fraction=args.dataset_fraction, seed=args.seed, **dataset_kwargs)
     print(f"Dataset: {dataset!r}")
 
@@ -210,7 +212,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     if eval_freq > 0:
         callbacks.append(
             GoalEvalCallback(
-                env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=args.n_eval_envs, seed=args.seed,
+                env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=args.seed,
                 env_kwargs=eval_env_kwargs, best_model_save_path=run_dir, log_path=run_dir, verbose=args.verbose,
             )
         )
@@ -226,10 +228,14 @@ def train(args: argparse.Namespace) -> pathlib.Path:
         png = plot_runs([run_dir], run_dir / "learning_curve.png", title=f"{args.algo} on {env_id}")
         print(f"Learning curve: {png}")
     if not args.no_final_eval:
-        result = evaluate_goal_reaching(
-            model, env_id, episodes_per_task=eval_episodes, n_envs=args.n_eval_envs, seed=args.seed + 1000,
-            env_kwargs=eval_env_kwargs, progress_bar=not args.no_progress,
-        )
+        last = callbacks[0].last_result if callbacks and isinstance(callbacks[0], GoalEvalCallback) else None
+        if last is not None and callbacks[0].evaluations_timesteps[-1] == model.num_timesteps:
+            result = last  # the callback has just evaluated the final model
+        else:
+            result = evaluate_goal_reaching(
+                model, env_id, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=args.seed + 1000,
+                env_kwargs=eval_env_kwargs, progress_bar=not args.no_progress,
+            )
         print(f"\nFinal evaluation ({eval_episodes} episodes per task, deterministic):\n{success_table(result)}")
         summary["final_eval"] = result.as_dict()
     summary["total_seconds"] = time.time() - started
@@ -272,7 +278,8 @@ def enjoy(args: argparse.Namespace) -> Any:
     print(f"Loaded {path}")
     episodes = args.eval_episodes or 50
     result = evaluate_goal_reaching(
-        model, env_id, episodes_per_task=episodes, deterministic=not args.stochastic, n_envs=args.n_eval_envs,
+        model, env_id, episodes_per_task=episodes, deterministic=not args.stochastic,
+        n_envs=args.n_eval_envs or min(episodes, 10),
         seed=args.seed, env_kwargs=env_kwargs, progress_bar=True, render_video_dir=args.video_dir,
     )
     print(success_table(result))
