@@ -114,3 +114,12 @@ def test_preset_merges_over_env_over_default(tmp_path) -> None:
 def test_unknown_algorithm_is_named() -> None:
     with pytest.raises(ValueError, match="algo.*'ppo'"):
         get_algo("ppo")
+
+
+def test_malformed_yaml_is_a_clear_error(tmp_path) -> None:
+    path = _write(tmp_path, f"{ENV}:\n  batch_size: [64\n")
+    with pytest.raises(HyperparamsError, match="valid YAML"):
+        read_hyperparams(path, ENV, get_algo("nfhiql"))
+    path = _write(tmp_path, "- just\n- a list\n")
+    with pytest.raises(HyperparamsError, match="mapping"):
+        read_hyperparams(path, ENV, get_algo("nfhiql"))

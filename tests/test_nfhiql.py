@@ -23,7 +23,8 @@ SMALL_GAUSSIAN = dict(value_hidden=(64, 64), high_actor_kwargs=dict(hidden=(32, 
 
 def small_model(dataset, cls=NFHIQL, **kwargs) -> NFHIQL:
     policy_kwargs = dict(SMALL if cls is NFHIQL else SMALL_GAUSSIAN, **kwargs.pop("policy_kwargs", {}))
-    return cls(dataset=dataset, batch_size=64, subgoal_steps=5, seed=0, policy_kwargs=policy_kwargs, **kwargs)
+    kwargs.setdefault("seed", 0)
+    return cls(dataset=dataset, batch_size=64, subgoal_steps=5, policy_kwargs=policy_kwargs, **kwargs)
 
 
 def goal_obs(dataset, rows, goal_rows):
@@ -215,3 +216,12 @@ def test_compiled_losses_match_eager(small_point_dataset) -> None:
     compiled.learn(5)
     for (name, a), b in zip(eager.policy.state_dict().items(), compiled.policy.state_dict().values()):
         th.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=name)
+
+
+def test_get_and_set_parameters(small_point_dataset) -> None:
+    trained = small_model(small_point_dataset).learn(20)
+    fresh = small_model(small_point_dataset, seed=3)
+    obs = goal_obs(small_point_dataset, np.arange(4), np.arange(70, 74))
+    assert not np.array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
+    fresh.set_parameters(trained.get_parameters())
+    np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
