@@ -30,9 +30,7 @@ def test_same_seed_same_parameters_bit_for_bit(small_point_dataset) -> None:
     a = small_model(small_point_dataset).learn(25)
     b = small_model(small_point_dataset).learn(25)
     assert params_equal(a, b)
-    other = NFHIQL(dataset=small_point_dataset, batch_size=64, subgoal_steps=5, seed=1, policy_kwargs=a.policy_kwargs)
-    other.learn(25)
-    assert not params_equal(a, other)
+    assert not params_equal(a, small_model(small_point_dataset, seed=1).learn(25))
 
 
 def test_same_seed_same_evaluation(small_point_dataset) -> None:
