@@ -9,10 +9,10 @@ import textwrap
 import numpy as np
 import pytest
 import torch as th
+from test_nfhiql import goal_obs
 
 from sb3_nfhiql import GCBC, GCIQL, HIQL, NFGCIQL, NFHIQL
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
-from test_nfhiql import goal_obs
 
 FLOW = dict(n_couplings=3, hidden=(32, 32))
 

@@ -156,11 +156,10 @@ def test_shape_mismatch_errors(small_point_dataset) -> None:
     with pytest.raises(ValueError, match="observations.*expected width 2.*found 3"):
         model.set_dataset(wide)
     with pytest.raises(ValueError, match="Observation spaces do not match"):
-        model.set_env(PointGoalEnv.__new__(PointGoalEnv) if False else _wide_env())
+        model.set_env(_wide_env())
 
 
 def _wide_env():
-    import gymnasium as gym
     from gymnasium import spaces
 
     env = PointGoalEnv()

@@ -7,18 +7,16 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 import zipfile
 
-import numpy as np
 import pytest
 import torch as th
 from conftest import PointGoalEnv
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from test_nfhiql import small_model
 
 from sb3_nfhiql import NFHIQL, load_dataset
 from sb3_nfhiql.common.offline_algorithm import CheckpointError, NonFiniteError
-from test_nfhiql import small_model
 
 
 def params_equal(a: NFHIQL, b: NFHIQL) -> bool:

@@ -6,14 +6,14 @@ from __future__ import annotations
 import io
 import math
 import os
-import sys
 import pathlib
+import sys
 import tempfile
 import time
 import warnings
 import zipfile
 from collections import deque
-from typing import Any, ClassVar, Optional, TypeVar, Union
+from typing import Any, Optional, TypeVar, Union
 
 import gymnasium as gym
 import numpy as np
@@ -22,8 +22,8 @@ from gymnasium import spaces
 from stable_baselines3.common import utils
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
