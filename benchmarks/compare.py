@@ -51,6 +51,7 @@ class Run:
     n_eval_envs: int
     device: str
     threads: int
+    data_dir: str
 
 
 def run_one(run: Run) -> dict[str, Any]:
@@ -68,7 +69,11 @@ def run_one(run: Run) -> dict[str, Any]:
     steps = run.n_timesteps or hp.n_timesteps
     kwargs = dict(hp.algo_kwargs)
     kwargs.pop("dataset_kwargs", None)
-    dataset = load_dataset(hp.dataset or run.task, fraction=None if run.fraction == 1.0 else run.fraction, seed=run.seed)
+    from sb3_nfhiql.datasets import BUILTIN_DATASETS
+
+    # Built-in datasets are generated; the others (antmaze, antsoccer) are OGBench files the user downloaded.
+    source = hp.dataset or (run.task if run.task in BUILTIN_DATASETS else str(pathlib.Path(run.data_dir) / f"{run.task}.npz"))
+    dataset = load_dataset(source, fraction=None if run.fraction == 1.0 else run.fraction, seed=run.seed)
     model = cls(hp.policy, dataset=dataset, seed=run.seed, device=run.device, **kwargs)
     eval_cb = GoalEvalCallback(
         run.task, eval_freq=max(steps // run.n_evals, 1), episodes_per_task=run.episodes_per_task,
@@ -173,6 +178,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1, help="runs in parallel (one torch thread each)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--data-dir", default=str(pathlib.Path("~/.ogbench/data").expanduser()),
+                        help="folder of OGBench .npz files for tasks without a built-in generator")
     parser.add_argument("--out", default="benchmarks/out/compare")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()
@@ -187,7 +194,7 @@ def main() -> None:
                 done.add((r["algo"], r["task"], r["fraction"], r["seed"]))
         runs = [
             Run(a, t, f, s, cfg["preset"], args.n_timesteps or cfg["n_timesteps"], cfg["n_evals"],
-                cfg["episodes_per_task"], cfg["n_eval_envs"], args.device, args.threads)
+                cfg["episodes_per_task"], cfg["n_eval_envs"], args.device, args.threads, args.data_dir)
             for s, t, f, a in itertools.product(
                 args.seeds, args.tasks or cfg["tasks"], args.fractions or cfg["fractions"], args.algos or cfg["algos"]
             )

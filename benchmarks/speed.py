@@ -78,7 +78,7 @@ def calibration_ms(device: th.device, iters: int = 200) -> float:
     return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
 
 
-def measure(algo: str, size_name: str, steps: int, device: th.device, calib: float) -> dict[str, Any]:
+def measure(algo: str, size_name: str, steps: int, device: th.device, calib: float, compile_losses: bool) -> dict[str, Any]:
     size = SIZES[size_name]
     ds = synthetic_dataset(size["obs_dim"], size["act_dim"])
     cls = get_algo(algo)
@@ -87,8 +87,15 @@ def measure(algo: str, size_name: str, steps: int, device: th.device, calib: flo
     with FlopCounterMode(display=False) as counter:
         model.train_step()
     gflop = counter.get_total_flops() / 1e9
+    compile_s = 0.0
+    if compile_losses:
+        model._maybe_compile(10**9)
+        t = time.perf_counter()
+        model.train_step()
+        compile_s = time.perf_counter() - t
     step = 1000 * statistics.median(timed(model.train_step, steps, 10, device))
     # The public path: learn() with its callbacks and logging, per step.
+    model.compile_losses = compile_losses
     model.learn(10, log_interval=10_000)
     t = time.perf_counter()
     model.learn(steps, log_interval=10_000, reset_num_timesteps=False)
@@ -104,7 +111,8 @@ def measure(algo: str, size_name: str, steps: int, device: th.device, calib: flo
         exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
     numpy_1 = 1000 * statistics.median(timed(lambda: exported.predict(one), 300, 30, th.device("cpu")))
     return {
-        "algo": algo, "size": size_name, "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
+        "algo": algo, "size": size_name, "compiled": compile_losses, "compile_seconds": compile_s,
+        "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
         "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
         "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64, "numpy_predict_1_ms": numpy_1,
     }
@@ -117,6 +125,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, nargs="+", default=[th.get_num_threads()])
     parser.add_argument("--steps", type=int, default=50, help="timed gradient steps (median)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the losses (compile time reported)")
     parser.add_argument("--out", default="benchmarks/out/speed.json")
     args = parser.parse_args()
     device = th.device(args.device)
@@ -126,7 +135,7 @@ def main() -> None:
         for size in args.sizes:
             for algo in args.algos:
                 calib = calibration_ms(device)
-                row = measure(algo, size, args.steps, device, calib)
+                row = measure(algo, size, args.steps, device, calib, args.compile)
                 row.update(threads=threads, calib_ms=calib, device=str(device))
                 rows.append(row)
                 print(
@@ -136,12 +145,12 @@ def main() -> None:
                     f" sampler {row['sampler_ms']:.3f} ms",
                     flush=True,
                 )
-    header = ("| algo | size | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
+    header = ("| algo | size | compiled | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
               "| predict 64 (ms) | NumPy predict 1 (ms) | sampler (ms) |")
-    print("\n" + header + "\n" + "|---" * 12 + "|")
+    print("\n" + header + "\n" + "|---" * 13 + "|")
     for r in rows:
         print(
-            f"| {r['algo']} | {r['size']} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
+            f"| {r['algo']} | {r['size']} | {'yes' if r['compiled'] else 'no'} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
             f"{r['calib_matmuls_per_step']:.1f} | {r['gflop_per_step']:.1f} | {r['gflops']:.0f} | {r['predict_1_ms']:.2f} | "
             f"{r['predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | {r['sampler_ms']:.3f} |"
         )
