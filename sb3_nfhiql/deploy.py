@@ -147,41 +147,72 @@ class NumpyPolicy:
         a = self.arrays
         self._obs_scale = (a["obs_mean"], a["obs_std"])
         self._goal_scale = (a["goal_mean"], a["goal_std"])
+        names = ("high", "low") if self.spec["kind"] == "hierarchical" else ("actor",)
+        self._heads = {name: self._head(self.spec[name]) for name in names}
 
-    # layers
-    def _sequential(self, layers: list[dict[str, Any]], x: np.ndarray) -> np.ndarray:
+    # The spec is resolved into tuples of arrays once, at load: a call then does arithmetic and nothing else.
+    def _layers(self, layers: list[dict[str, Any]]) -> list[tuple[Any, ...]]:
         a = self.arrays
+        out: list[tuple[Any, ...]] = []
         for layer in layers:
-            kind = layer["type"]
-            if kind == "linear":
-                x = x @ a[layer["name"] + ".w"] + a[layer["name"] + ".b"]
-            elif kind == "layer_norm":
+            name = layer.get("name", "")
+            if layer["type"] == "linear":
+                out.append(("linear", a[name + ".w"], a[name + ".b"]))
+            elif layer["type"] == "layer_norm":
+                out.append(("layer_norm", a[name + ".w"], a[name + ".b"], layer["eps"]))
+            else:
+                out.append(("gelu",))
+        return out
+
+    def _head(self, head: dict[str, Any]) -> tuple[Any, ...]:
+        if head["type"] == "gaussian":
+            return ("gaussian", self._layers(head["trunk"] + head["mean"]))
+        steps: list[tuple[Any, ...]] = []
+        for t in head["transforms"]:
+            if t["type"] == "coupling":
+                steps.append(("coupling", t["split"], t["bound"], self._layers(t["net"])))
+            elif t["type"] == "permutation":
+                steps.append(("permutation", self.arrays[t["name"] + ".order"]))
+            elif t["type"] == "lu":
+                steps.append(("lu", self.arrays[t["name"] + ".order"], self.arrays[t["name"] + ".m"]))
+            else:
+                steps.append(("tanh",))
+        return ("flow", head["dim"], self._layers(head["encoder"]), steps)
+
+    @staticmethod
+    def _sequential(layers: list[tuple[Any, ...]], x: np.ndarray) -> np.ndarray:
+        for layer in layers:
+            if layer[0] == "linear":
+                x = x @ layer[1] + layer[2]
+            elif layer[0] == "layer_norm":
                 mu = x.mean(-1, keepdims=True)
                 var = ((x - mu) ** 2).mean(-1, keepdims=True)
-                x = (x - mu) / np.sqrt(var + layer["eps"]) * a[layer["name"] + ".w"] + a[layer["name"] + ".b"]
+                x = (x - mu) / np.sqrt(var + layer[3]) * layer[1] + layer[2]
             else:  # exact GELU
                 x = 0.5 * x * (1.0 + _erf(x * np.float32(0.7071067811865476)))
         return x.astype(np.float32, copy=False)
 
-    def _head_mode(self, head: dict[str, Any], context: np.ndarray) -> np.ndarray:
+    def _head_mode(self, head: tuple[Any, ...], context: np.ndarray) -> np.ndarray:
         """The deterministic output: the mean of a Gaussian, ``f(0; c)`` of a flow."""
-        if head["type"] == "gaussian":
-            return self._sequential(head["mean"], self._sequential(head["trunk"], context))
-        features = self._sequential(head["encoder"], context)
-        x = np.zeros((len(context), head["dim"]), np.float32)
-        for t in head["transforms"]:
-            if t["type"] == "coupling":
-                split = t["split"]
+        if head[0] == "gaussian":
+            return self._sequential(head[1], context)
+        _, dim, encoder, steps = head
+        features = self._sequential(encoder, context)
+        x = np.zeros((len(context), dim), np.float32)
+        for step in steps:
+            if step[0] == "coupling":
+                _, split, bound, net = step
                 kept, rest = x[:, :split], x[:, split:]
-                out = self._sequential(t["net"], np.concatenate([kept, features], axis=-1))
-                shift, log_scale = out[:, : out.shape[1] // 2], out[:, out.shape[1] // 2 :]
-                if t["bound"] is not None:
-                    log_scale = t["bound"] * np.tanh(log_scale / t["bound"])
+                out = self._sequential(net, np.concatenate([kept, features], axis=-1))
+                half = out.shape[1] // 2
+                shift, log_scale = out[:, :half], out[:, half:]
+                if bound is not None:
+                    log_scale = bound * np.tanh(log_scale / bound)
                 x = np.concatenate([kept, rest * np.exp(log_scale) + shift], axis=-1)
-            elif t["type"] == "permutation":
-                x = x[:, self.arrays[t["name"] + ".order"]]
-            elif t["type"] == "lu":
-                x = x[:, self.arrays[t["name"] + ".order"]] @ self.arrays[t["name"] + ".m"]
+            elif step[0] == "permutation":
+                x = x[:, step[1]]
+            elif step[0] == "lu":
+                x = x[:, step[1]] @ step[2]
             else:
                 x = np.tanh(x)
         return x
@@ -192,14 +223,14 @@ class NumpyPolicy:
     def _propose(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         s = (obs - self._obs_scale[0]) / self._obs_scale[1]
         g = (goal - self._goal_scale[0]) / self._goal_scale[1]
-        z = self._head_mode(self.spec["high"], np.concatenate([s, g], axis=-1))
+        z = self._head_mode(self._heads["high"], np.concatenate([s, g], axis=-1))
         if self.spec["subgoal_space"] == "rep":
             z = z * (np.sqrt(z.shape[-1]) / (np.linalg.norm(z, axis=-1, keepdims=True) + 1e-6))
         return z.astype(np.float32)
 
     def _act(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
         s = (obs - self._obs_scale[0]) / self._obs_scale[1]
-        return self._clip(self._head_mode(self.spec["low"], np.concatenate([s, subgoal], axis=-1)))
+        return self._clip(self._head_mode(self._heads["low"], np.concatenate([s, subgoal], axis=-1)))
 
     def predict(
         self,
@@ -215,7 +246,7 @@ class NumpyPolicy:
         if self.spec["kind"] == "flat":
             s = (obs - self._obs_scale[0]) / self._obs_scale[1]
             g = (goal - self._goal_scale[0]) / self._goal_scale[1]
-            actions = self._clip(self._head_mode(self.spec["actor"], np.concatenate([s, g], axis=-1)))
+            actions = self._clip(self._head_mode(self._heads["actor"], np.concatenate([s, g], axis=-1)))
         else:
             actions, state = hierarchical_step(
                 obs, goal, state, episode_start, self.spec["subgoal_update_interval"], self.spec["subgoal_dim"],
