@@ -4,9 +4,11 @@ matmuls measured in the same process, GFLOP/s, ``predict`` latency and sampler c
     python benchmarks/speed.py                       # default sizes (antmaze shapes, batch 1024, 512x3) and cpu config
     python benchmarks/speed.py --algos nfhiql hiql --threads 1 2 --steps 50
     python benchmarks/speed.py --device cuda
+    python benchmarks/speed.py --matmul-precision medium   # bfloat16 matmuls inside (AMX CPUs, CUDA)
 
 Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32)
-measured in the same process is the figure to compare.
+measured in the same process is the figure to compare. The calibration always runs at full float32 precision,
+whatever ``--matmul-precision`` the models train at.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_nfhiql.algos import get_algo
 from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.offline_algorithm import MATMUL_PRECISIONS, float32_matmul_precision
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 
 SIZES = {
@@ -75,14 +78,20 @@ def timed(fn: Callable[[], Any], iters: int, warmup: int, device: th.device) -> 
 def calibration_ms(device: th.device, iters: int = 200) -> float:
     a = th.randn(1024, 512, device=device)
     b = th.randn(512, 512, device=device)
-    return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
+    with float32_matmul_precision("highest"):
+        return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
 
 
-def measure(algo: str, size_name: str, steps: int, device: th.device, calib: float, compile_losses: bool) -> dict[str, Any]:
+def measure(
+    algo: str, size_name: str, steps: int, device: th.device, calib: float, compile_losses: bool, precision: str = "highest"
+) -> dict[str, Any]:
     size = SIZES[size_name]
     ds = synthetic_dataset(size["obs_dim"], size["act_dim"])
     cls = get_algo(algo)
-    model = cls(dataset=ds, batch_size=size["batch_size"], policy_kwargs=policy_kwargs(algo, size), device=device, seed=0)
+    model = cls(
+        dataset=ds, batch_size=size["batch_size"], policy_kwargs=policy_kwargs(algo, size), matmul_precision=precision,
+        device=device, seed=0,
+    )
     model.policy.set_training_mode(True)
     with FlopCounterMode(display=False) as counter:
         model.train_step()
@@ -111,7 +120,7 @@ def measure(algo: str, size_name: str, steps: int, device: th.device, calib: flo
         exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
     numpy_1 = 1000 * statistics.median(timed(lambda: exported.predict(one), 300, 30, th.device("cpu")))
     return {
-        "algo": algo, "size": size_name, "compiled": compile_losses, "compile_seconds": compile_s,
+        "algo": algo, "size": size_name, "compiled": compile_losses, "compile_seconds": compile_s, "matmul_precision": precision,
         "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
         "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
         "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64, "numpy_predict_1_ms": numpy_1,
@@ -126,6 +135,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50, help="timed gradient steps (median)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--compile", action="store_true", help="torch.compile the losses (compile time reported)")
+    parser.add_argument(
+        "--matmul-precision", default="highest", choices=MATMUL_PRECISIONS, help="the models' matmul_precision while training"
+    )
     parser.add_argument("--out", default="benchmarks/out/speed.json")
     args = parser.parse_args()
     device = th.device(args.device)
@@ -135,22 +147,22 @@ def main() -> None:
         for size in args.sizes:
             for algo in args.algos:
                 calib = calibration_ms(device)
-                row = measure(algo, size, args.steps, device, calib, args.compile)
+                row = measure(algo, size, args.steps, device, calib, args.compile, args.matmul_precision)
                 row.update(threads=threads, calib_ms=calib, device=str(device))
                 rows.append(row)
                 print(
-                    f"{algo:8s} {size:7s} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
+                    f"{algo:8s} {size:7s} {args.matmul_precision} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
                     f" = {row['calib_matmuls_per_step']:6.1f} calib ({calib:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
                     f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms (numpy 1: {row['numpy_predict_1_ms']:.2f}),"
                     f" sampler {row['sampler_ms']:.3f} ms",
                     flush=True,
                 )
-    header = ("| algo | size | compiled | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
+    header = ("| algo | size | compiled | matmul precision | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
               "| predict 64 (ms) | NumPy predict 1 (ms) | sampler (ms) |")
-    print("\n" + header + "\n" + "|---" * 13 + "|")
+    print("\n" + header + "\n" + "|---" * 14 + "|")
     for r in rows:
         print(
-            f"| {r['algo']} | {r['size']} | {'yes' if r['compiled'] else 'no'} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
+            f"| {r['algo']} | {r['size']} | {'yes' if r['compiled'] else 'no'} | {r['matmul_precision']} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
             f"{r['calib_matmuls_per_step']:.1f} | {r['gflop_per_step']:.1f} | {r['gflops']:.0f} | {r['predict_1_ms']:.2f} | "
             f"{r['predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | {r['sampler_ms']:.3f} |"
         )

@@ -69,8 +69,10 @@ def test_log_prob_is_change_of_variables_with_autograd_jacobian(case: dict) -> N
         assert torch.allclose(fwd_log_det, torch.linalg.slogdet(fwd_jac).logabsdet, atol=1e-6)
     # both directions invert each other
     assert torch.allclose(flow.forward_transform(u, context)[0], x, atol=1e-9)
-    u2 = torch.randn(5, dim, dtype=torch.float64)
+    # Off tanh's saturation (|y| > 19 rounds to 1 in float64), where no inverse can recover u.
+    u2 = torch.randn(5, dim, dtype=torch.float64) * (0.2 if flow.squash else 1.0)
     x2, fwd_log_det = flow.forward_transform(u2, context)
+    assert not flow.squash or x2.abs().max() < 1 - 1e-6
     u_back, back_log_det = flow.inverse_transform(x2, context)
     assert torch.allclose(u_back, u2, atol=1e-8)
     assert torch.allclose(fwd_log_det, -back_log_det, atol=1e-8)

@@ -224,3 +224,38 @@ def test_get_and_set_parameters(small_point_dataset) -> None:
     assert not np.array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
     fresh.set_parameters(trained.get_parameters())
     np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
+
+
+def test_matmul_precision_applies_to_the_step_only(small_point_dataset, tmp_path) -> None:
+    model = small_model(small_point_dataset, matmul_precision="medium")
+    seen = []
+    compute_losses = model.compute_losses
+
+    def recording(batch):
+        seen.append(th.get_float32_matmul_precision())
+        return compute_losses(batch)
+
+    model.compute_losses = recording  # type: ignore[method-assign]
+    before = th.get_float32_matmul_precision()
+    model.learn(3)
+    assert seen == ["medium"] * 3
+    assert th.get_float32_matmul_precision() == before, "the model's precision must not leak out of learn"
+    model.compute_losses = compute_losses  # type: ignore[method-assign]
+    model.save(tmp_path / "model.zip")
+    assert NFHIQL.load(tmp_path / "model.zip").matmul_precision == "medium"
+
+
+def test_bfloat16_matmuls_train_like_float32(small_point_dataset) -> None:
+    # Where the CPU has no fast bfloat16 path the two runs are identical; with AMX they differ at bf16 rounding.
+    full = small_model(small_point_dataset, matmul_precision="highest")
+    reduced = small_model(small_point_dataset, matmul_precision="medium")
+    for model in (full, reduced):
+        model.policy.set_training_mode(True)
+    full_info, reduced_info = full.train_step(), reduced.train_step()
+    for name in ("value_loss", "high_actor_loss", "low_actor_loss"):
+        th.testing.assert_close(reduced_info[name], full_info[name], rtol=2e-2, atol=1e-2, msg=name)
+
+
+def test_bad_matmul_precision_is_refused(small_point_dataset) -> None:
+    with pytest.raises(ValueError, match="matmul_precision: expected None or one of .*found 'bf16'"):
+        small_model(small_point_dataset, matmul_precision="bf16")

@@ -49,7 +49,9 @@ class AffineCoupling(nn.Module):
     ) -> None:
         super().__init__()
         self.split = dim // 2
-        self.net = mlp(self.split + features, hidden, 2 * (dim - self.split), activation, layer_norm, zero_last=True)
+        self.net = mlp(
+            self.split + features, hidden, 2 * (dim - self.split), activation, layer_norm, zero_last=True, reference_init=False
+        )
         self.log_scale_bound = log_scale_bound
         self.register_buffer("last_max_log_scale", torch.zeros(()), persistent=False)
 
@@ -218,7 +220,9 @@ class ConditionalRealNVP(ConditionalHead):
         self.squash = squash
 
         if context_encoder or context_features is not None:
-            self.context_encoder = mlp(context_dim, context_encoder, context_features, activation, layer_norm)
+            self.context_encoder = mlp(
+                context_dim, context_encoder, context_features, activation, layer_norm, reference_init=False
+            )
             features = context_features if context_features is not None else context_encoder[-1]
         else:
             self.context_encoder = nn.Identity()

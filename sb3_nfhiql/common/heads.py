@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from sb3_nfhiql.common.networks import mlp
+from sb3_nfhiql.common.networks import mlp, reference_init_
 
 DETERMINISTIC_STRATEGIES = ("zero", "best_of_n", "temperature")
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -198,8 +198,9 @@ class DiagGaussianHead(ConditionalHead):
         self.log_std_bounds = (float(log_std_bounds[0]), float(log_std_bounds[1]))
         self.trunk = mlp(context_dim, hidden, None, activation, layer_norm)
         width = hidden[-1] if len(hidden) else context_dim
-        self.mean_layer = nn.Linear(width, dim)
-        self.log_std_layer = nn.Linear(width, dim) if state_dependent_std else None
+        # OGBench's GCActor: small output layers, so that the first actions are near 0.
+        self.mean_layer = reference_init_(nn.Linear(width, dim), scale=1e-2)
+        self.log_std_layer = reference_init_(nn.Linear(width, dim), scale=1e-2) if state_dependent_std else None
         if state_dependent_std or fixed_std is not None:
             self.log_std = None
         else:

@@ -10,6 +10,16 @@ from torch import nn
 from torch.nn import functional as F
 
 
+def reference_init_(linear: nn.Linear, scale: float = 1.0) -> nn.Linear:
+    """OGBench's (flax's) initialisation: weights ``U(-b, b)``, ``b = sqrt(3 scale / fan_avg)``; zero bias."""
+    fan_out, fan_in = linear.weight.shape
+    bound = math.sqrt(6.0 * scale / (fan_in + fan_out))
+    with th.no_grad():
+        linear.weight.uniform_(-bound, bound)
+        linear.bias.zero_()
+    return linear
+
+
 def mlp(
     in_dim: int,
     hidden: Sequence[int],
@@ -17,26 +27,31 @@ def mlp(
     activation: type[nn.Module] = nn.GELU,
     layer_norm: bool = False,
     zero_last: bool = False,
+    reference_init: bool = True,
 ) -> nn.Sequential:
-    """Plain MLP: ``[Linear -> (LayerNorm) -> activation] * len(hidden) -> Linear``.
+    """Plain MLP: ``[Linear -> activation -> (LayerNorm)] * len(hidden) -> Linear``, OGBench's order (the
+    LayerNorm follows the activation) and, by default, its initialisation.
 
     :param in_dim: input features
     :param hidden: hidden layer widths
     :param out_dim: output features; ``None`` ends on the last (activated) hidden layer
     :param activation: activation class, instantiated once per layer
-    :param layer_norm: LayerNorm after each hidden Linear
+    :param layer_norm: LayerNorm after each hidden activation
     :param zero_last: zero the weights and bias of the output layer (a flow block then starts as the identity)
+    :param reference_init: :func:`reference_init_` (OGBench) rather than torch's default (``U(+-1/sqrt(fan_in))``
+        weights and biases); flows keep torch's, whose random biases fit small couplings faster (tests/test_flows.py)
     """
+    init = reference_init_ if reference_init else (lambda linear: linear)
     layers: list[nn.Module] = []
     width = in_dim
     for h in hidden:
-        layers.append(nn.Linear(width, h))
+        layers.append(init(nn.Linear(width, h)))
+        layers.append(activation())
         if layer_norm:
             layers.append(nn.LayerNorm(h))
-        layers.append(activation())
         width = h
     if out_dim is not None:
-        last = nn.Linear(width, out_dim)
+        last = init(nn.Linear(width, out_dim))
         if zero_last:
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
@@ -54,7 +69,7 @@ class EnsembleMLP(nn.Module):
     :param in_dim: input features
     :param hidden: hidden widths
     :param out_dim: outputs per member
-    :param layer_norm: per-member LayerNorm after each hidden layer
+    :param layer_norm: per-member LayerNorm after each hidden activation
     """
 
     def __init__(self, n: int, in_dim: int, hidden: Sequence[int], out_dim: int = 1, layer_norm: bool = True) -> None:
@@ -66,10 +81,10 @@ class EnsembleMLP(nn.Module):
         self.ln_weights = nn.ParameterList()
         self.ln_biases = nn.ParameterList()
         for i, (fan_in, fan_out) in enumerate(zip(dims[:-1], dims[1:])):
-            # Same initialisation as nn.Linear, member by member.
-            bound = 1.0 / math.sqrt(fan_in)
+            # reference_init_, member by member.
+            bound = math.sqrt(6.0 / (fan_in + fan_out))
             self.weights.append(nn.Parameter(th.empty(n, fan_in, fan_out).uniform_(-bound, bound)))
-            self.biases.append(nn.Parameter(th.empty(n, 1, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(th.zeros(n, 1, fan_out)))
             if layer_norm and i < len(hidden):
                 self.ln_weights.append(nn.Parameter(th.ones(n, 1, fan_out)))
                 self.ln_biases.append(nn.Parameter(th.zeros(n, 1, fan_out)))
@@ -87,9 +102,9 @@ class EnsembleMLP(nn.Module):
             else:
                 x = th.baddbmm(b, x, w)
             if i < last:
+                x = F.gelu(x)
                 if self.layer_norm:
                     x = th.addcmul(self.ln_biases[i], F.layer_norm(x, x.shape[-1:]), self.ln_weights[i])
-                x = F.gelu(x)
         return x
 
 

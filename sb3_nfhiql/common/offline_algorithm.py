@@ -13,6 +13,8 @@ import time
 import warnings
 import zipfile
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, Optional, TypeVar, Union
 
 import gymnasium as gym
@@ -35,6 +37,10 @@ SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
 # 16-30% of each step (benchmarks/RESULTS.md).
 COMPILE_MIN_STEPS = 20_000
 
+# torch.set_float32_matmul_precision's levels. "medium" lets float32 matmuls run in bfloat16 inside (AMX or
+# AVX512-BF16 CPUs, CUDA), "high" in TF32 (CUDA): weights and activations stay float32, as with TF32 on a GPU.
+MATMUL_PRECISIONS = ("highest", "high", "medium")
+
 
 class NonFiniteError(FloatingPointError):
     """A loss or a parameter became NaN or inf during training."""
@@ -50,6 +56,26 @@ class GradientStepProgressBar(ProgressBarCallback):
     def _on_step(self) -> bool:
         self.pbar.update(1)
         return True
+
+
+def check_matmul_precision(matmul_precision: Optional[str]) -> None:
+    if matmul_precision is not None and matmul_precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision: expected None or one of {MATMUL_PRECISIONS}, found {matmul_precision!r}")
+
+
+@contextmanager
+def float32_matmul_precision(precision: Optional[str]) -> Iterator[None]:
+    """Run a block with torch's float32 matmul precision set to ``precision`` (None: leave it), then restore it,
+    so that a model's setting never leaks into the user's other torch code."""
+    if precision is None:
+        yield
+        return
+    previous = th.get_float32_matmul_precision()
+    th.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        th.set_float32_matmul_precision(previous)
 
 
 def check_open_unit(**values: float) -> None:
@@ -104,6 +130,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     :param max_grad_norm: clip the global gradient norm (None: no clipping)
     :param compile_losses: ``torch.compile`` :meth:`compute_losses` (None: for ``learn`` calls of at least
         ``COMPILE_MIN_STEPS`` steps, where the ~40 s compilation pays off; eager fallback if compilation fails)
+    :param matmul_precision: float32 matmul precision while training (``torch.set_float32_matmul_precision``):
+        ``"medium"`` computes matmuls in bfloat16 on CPUs with AMX/AVX512-BF16 and on CUDA, ``"high"`` in TF32
+        on CUDA, ``"highest"`` in float32; None leaves torch's setting. Restored when ``learn`` returns.
     :param dataset_kwargs: arguments of ``load_dataset`` when ``dataset`` is a path or a name
     :param tensorboard_log: TensorBoard folder
     :param verbose: 0 silent, 1 info
@@ -122,12 +151,14 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         policy_kwargs: Optional[dict[str, Any]] = None,
         max_grad_norm: Optional[float] = None,
         compile_losses: Optional[bool] = None,
+        matmul_precision: Optional[str] = None,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
         verbose: int = 0,
         device: Union[th.device, str] = "auto",
         seed: Optional[int] = None,
     ) -> None:
+        check_matmul_precision(matmul_precision)
         if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
             raise ValueError(f"batch_size: expected an integer >= 1, found {batch_size!r}")
         if max_grad_norm is not None and not max_grad_norm > 0:
@@ -152,6 +183,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.sampling = sampling
         self.max_grad_norm = max_grad_norm
         self.compile_losses = compile_losses
+        self.matmul_precision = matmul_precision
         # Random streams saved with a checkpoint (empty: nothing to restore).
         self.sampler_rng_state = th.zeros(0, dtype=th.uint8)
         self.torch_rng_state = th.zeros(0, dtype=th.uint8)
@@ -244,7 +276,13 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         return []
 
     def train_step(self) -> dict[str, th.Tensor]:
-        """One gradient step on a fresh batch; returns detached tensors for logging (read only when logging)."""
+        """One gradient step on a fresh batch; returns detached tensors for logging (read only when logging).
+
+        Only the step runs at ``matmul_precision``: callbacks (evaluation, saving) see torch's own setting."""
+        with float32_matmul_precision(self.matmul_precision):
+            return self._train_step()
+
+    def _train_step(self) -> dict[str, th.Tensor]:
         assert self.sampler is not None
         loss_fn = self._loss_fn or self.compute_losses
         try:
@@ -254,7 +292,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                 raise
             warnings.warn(f"torch.compile of the losses failed ({type(e).__name__}: {e}); continuing in eager mode")
             self._loss_fn = None
-            return self.train_step()
+            return self._train_step()
         self._clip_and_step(loss)
         for online, target in self.target_networks():
             polyak_update(list(online.parameters()), list(target.parameters()), self.tau)

@@ -37,6 +37,8 @@ class GCBC(OfflineGoalAlgorithm):
     :param max_grad_norm: clip the global gradient norm (None: off)
     :param compile_losses: ``torch.compile`` the loss computation (None: when a ``learn`` call has at least
         ``COMPILE_MIN_STEPS`` steps; falls back to eager mode with a warning if compilation fails)
+    :param matmul_precision: float32 matmul precision while training: ``"medium"`` (bfloat16 inside on AMX CPUs
+        and CUDA), ``"high"`` (TF32 on CUDA), ``"highest"``; None leaves torch's setting
     :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
     :param policy_kwargs: ``actor_head`` (``"gaussian"`` or ``"flow"``), ``actor_kwargs``, ... (see :class:`GCBCPolicy`)
     :param tensorboard_log: TensorBoard folder
@@ -62,6 +64,7 @@ class GCBC(OfflineGoalAlgorithm):
         actor_geom_sample: bool = False,
         max_grad_norm: Optional[float] = None,
         compile_losses: Optional[bool] = None,
+        matmul_precision: Optional[str] = None,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         policy_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
@@ -88,6 +91,7 @@ class GCBC(OfflineGoalAlgorithm):
             policy_kwargs=policy_kwargs,
             max_grad_norm=max_grad_norm,
             compile_losses=compile_losses,
+            matmul_precision=matmul_precision,
             dataset_kwargs=dataset_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,

@@ -49,6 +49,8 @@ class NFHIQL(OfflineGoalAlgorithm):
     :param max_grad_norm: clip the global gradient norm (None: off)
     :param compile_losses: ``torch.compile`` the loss computation (None: when a ``learn`` call has at least
         ``COMPILE_MIN_STEPS`` steps; falls back to eager mode with a warning if compilation fails)
+    :param matmul_precision: float32 matmul precision while training: ``"medium"`` (bfloat16 inside on AMX CPUs
+        and CUDA), ``"high"`` (TF32 on CUDA), ``"highest"``; None leaves torch's setting
     :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
     :param policy_kwargs: network sizes, head settings, ``subgoal_update_interval``, ... (see :class:`NFHIQLPolicy`)
     :param tensorboard_log: TensorBoard folder
@@ -85,6 +87,7 @@ class NFHIQL(OfflineGoalAlgorithm):
         actor_geom_sample: bool = False,
         max_grad_norm: Optional[float] = None,
         compile_losses: Optional[bool] = None,
+        matmul_precision: Optional[str] = None,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         policy_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
@@ -119,6 +122,7 @@ class NFHIQL(OfflineGoalAlgorithm):
             policy_kwargs=policy_kwargs,
             max_grad_norm=max_grad_norm,
             compile_losses=compile_losses,
+            matmul_precision=matmul_precision,
             dataset_kwargs=dataset_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
