@@ -259,3 +259,27 @@ def test_bfloat16_matmuls_train_like_float32(small_point_dataset) -> None:
 def test_bad_matmul_precision_is_refused(small_point_dataset) -> None:
     with pytest.raises(ValueError, match="matmul_precision: expected None or one of .*found 'bf16'"):
         small_model(small_point_dataset, matmul_precision="bf16")
+
+
+def test_training_mode_returns_after_an_evaluation_callback(small_point_dataset) -> None:
+    """predict() in a callback puts the policy in eval mode; the next gradient step must train in training mode
+    (the high actor's target noise exists only there)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    model = small_model(small_point_dataset)
+    modes = []
+    compute_losses = model.compute_losses
+
+    def recording(batch):
+        modes.append(model.policy.training)
+        return compute_losses(batch)
+
+    class PredictEveryStep(BaseCallback):
+        def _on_step(self) -> bool:
+            self.model.predict(goal_obs(small_point_dataset, [0], [30]), deterministic=True)
+            return True
+
+    model.compute_losses = recording  # type: ignore[method-assign]
+    model.learn(4, callback=PredictEveryStep())
+    assert modes == [True] * 4
+    assert not model.policy.training, "learn leaves the policy in eval mode"

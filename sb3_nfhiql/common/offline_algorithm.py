@@ -284,6 +284,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
 
     def _train_step(self) -> dict[str, th.Tensor]:
         assert self.sampler is not None
+        if not self.policy.training:
+            # A callback's predict() (evaluation) switches to eval mode; training-only behaviour (the flows'
+            # target noise) must come back for the next step.
+            self.policy.set_training_mode(True)
         loss_fn = self._loss_fn or self.compute_losses
         try:
             loss, info = loss_fn(self.sampler.sample(self.batch_size))
