@@ -20,22 +20,30 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-try:  # exact GELU needs erf; SciPy's is fast, the fallback (Abramowitz-Stegun 7.1.26) is within 1.5e-7
-    from scipy.special import erf as _erf
+try:  # exact GELU is x * Phi(x); SciPy's ndtr is Phi in one call
+    from scipy.special import ndtr as _normal_cdf
 except ImportError:  # pragma: no cover - exercised on boards without SciPy
 
-    def _erf(x: np.ndarray) -> np.ndarray:
-        s, a = np.sign(x), np.abs(x)
+    def _normal_cdf(x: np.ndarray) -> np.ndarray:
+        # Phi(x) = (1 + erf(x / sqrt 2)) / 2, erf by Abramowitz-Stegun 7.1.26 (within 1.5e-7)
+        z = x * np.float32(0.7071067811865476)
+        s, a = np.sign(z), np.abs(z)
         t = 1.0 / (1.0 + 0.3275911 * a)
         poly = ((((1.061405429 * t - 1.453152027) * t + 1.421413741) * t - 0.284496736) * t + 0.254829592) * t
-        return s * (1.0 - poly * np.exp(-a * a))
+        return (0.5 * (1.0 + s * (1.0 - poly * np.exp(-a * a)))).astype(x.dtype, copy=False)
 
 
 FORMAT_VERSION = 1
 
 
 # ---- export (needs torch) ----------------------------------------------------------------------------------
-def _sequential_spec(seq: Any, prefix: str, arrays: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+def _array(t: Any, copy: bool) -> np.ndarray:
+    """A NumPy copy of a tensor, or (``copy=False``, CPU tensors) a view that sees in-place updates."""
+    a = t.detach().cpu().numpy()
+    return a.copy() if copy else a
+
+
+def _sequential_spec(seq: Any, prefix: str, arrays: dict[str, np.ndarray], copy: bool = True) -> list[dict[str, Any]]:
     from torch import nn
 
     layers: list[dict[str, Any]] = []
@@ -43,12 +51,13 @@ def _sequential_spec(seq: Any, prefix: str, arrays: dict[str, np.ndarray]) -> li
     for i, layer in enumerate(modules):
         name = f"{prefix}.{i}"
         if isinstance(layer, nn.Linear):
-            arrays[name + ".w"] = layer.weight.detach().cpu().numpy().T.copy()
-            arrays[name + ".b"] = layer.bias.detach().cpu().numpy()
+            weight = _array(layer.weight, copy=False).T  # BLAS reads the transposed view as it is
+            arrays[name + ".w"] = weight.copy() if copy else weight
+            arrays[name + ".b"] = _array(layer.bias, copy)
             layers.append({"type": "linear", "name": name})
         elif isinstance(layer, nn.LayerNorm):
-            arrays[name + ".w"] = layer.weight.detach().cpu().numpy()
-            arrays[name + ".b"] = layer.bias.detach().cpu().numpy()
+            arrays[name + ".w"] = _array(layer.weight, copy)
+            arrays[name + ".b"] = _array(layer.bias, copy)
             layers.append({"type": "layer_norm", "name": name, "eps": layer.eps})
         elif isinstance(layer, nn.GELU) and layer.approximate == "none":
             layers.append({"type": "gelu"})
@@ -59,7 +68,7 @@ def _sequential_spec(seq: Any, prefix: str, arrays: dict[str, np.ndarray]) -> li
     return layers
 
 
-def _head_spec(head: Any, prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+def _head_spec(head: Any, prefix: str, arrays: dict[str, np.ndarray], copy: bool = True) -> dict[str, Any]:
     import torch as th
 
     from sb3_nfhiql.common.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
@@ -68,8 +77,8 @@ def _head_spec(head: Any, prefix: str, arrays: dict[str, np.ndarray]) -> dict[st
     if isinstance(head, DiagGaussianHead):
         return {
             "type": "gaussian",
-            "trunk": _sequential_spec(head.trunk, f"{prefix}.trunk", arrays),
-            "mean": _sequential_spec(head.mean_layer, f"{prefix}.mean", arrays),
+            "trunk": _sequential_spec(head.trunk, f"{prefix}.trunk", arrays, copy),
+            "mean": _sequential_spec(head.mean_layer, f"{prefix}.mean", arrays, copy),
         }
     if not isinstance(head, ConditionalRealNVP):
         raise ValueError(f"{prefix}: cannot export head {type(head).__name__}")
@@ -78,23 +87,49 @@ def _head_spec(head: Any, prefix: str, arrays: dict[str, np.ndarray]) -> dict[st
         name = f"{prefix}.t{k}"
         if isinstance(t, AffineCoupling):
             transforms.append({"type": "coupling", "split": t.split, "bound": t.log_scale_bound,
-                               "net": _sequential_spec(t.net, name, arrays)})
+                               "net": _sequential_spec(t.net, name, arrays, copy)})
         elif isinstance(t, Permutation):
-            arrays[name + ".order"] = t.order.cpu().numpy()
+            arrays[name + ".order"] = _array(t.order, copy)
             transforms.append({"type": "permutation", "name": name})
         elif isinstance(t, LULinear):
             with th.no_grad():
                 lower, upper = t.factors()
-                # forward: x solves x (L U)^T = u[P^-1]; one matrix product at run time
+                # forward: x solves x (L U)^T = u[P^-1]; one matrix product at run time. A derived array, always a
+            # copy: NumpyPolicy.from_policy is rebuilt when the weights may have changed.
                 arrays[name + ".m"] = th.linalg.inv((lower @ upper).T.double()).float().cpu().numpy()
-            arrays[name + ".order"] = t.inverse_order.cpu().numpy()
+            arrays[name + ".order"] = _array(t.inverse_order, copy)
             transforms.append({"type": "lu", "name": name})
         elif isinstance(t, TanhSquash):
             transforms.append({"type": "tanh"})
         else:
             raise ValueError(f"{name}: cannot export transform {type(t).__name__}")
-    return {"type": "flow", "dim": head.dim, "encoder": _sequential_spec(head.context_encoder, f"{prefix}.enc", arrays),
+    return {"type": "flow", "dim": head.dim, "encoder": _sequential_spec(head.context_encoder, f"{prefix}.enc", arrays, copy),
             "transforms": transforms}
+
+
+def policy_spec(model: Any, copy: bool = True) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The deterministic policy of a model (or policy) as a JSON-able spec and its arrays.
+
+    :param model: a trained algorithm or its policy
+    :param copy: copy the weights (an export), or view them (CPU only: the arrays follow in-place updates)
+    """
+    policy = getattr(model, "policy", model)
+    arrays: dict[str, np.ndarray] = {}
+    for name in ("obs_mean", "obs_std", "goal_mean", "goal_std", "action_low", "action_high"):
+        arrays[name] = _array(getattr(policy, name), copy)
+    if hasattr(policy, "high_actor"):
+        spec: dict[str, Any] = {
+            "kind": "hierarchical", "subgoal_space": policy.subgoal_space, "subgoal_dim": policy.subgoal_dim,
+            "subgoal_update_interval": policy.subgoal_update_interval,
+            "high": _head_spec(policy.high_actor, "high", arrays, copy),
+            "low": _head_spec(policy.low_actor, "low", arrays, copy),
+        }
+        arrays["subgoal_mean"] = _array(policy.subgoal_mean, copy)
+        arrays["subgoal_std"] = _array(policy.subgoal_std, copy)
+    else:
+        spec = {"kind": "flat", "actor": _head_spec(policy.actor, "actor", arrays, copy)}
+    spec.update(version=FORMAT_VERSION, obs_dim=policy.obs_dim, goal_dim=policy.goal_dim, action_dim=policy.action_dim)
+    return spec, arrays
 
 
 def export_numpy(model: Any, path: Union[str, os.PathLike]) -> str:
@@ -104,21 +139,7 @@ def export_numpy(model: Any, path: Union[str, os.PathLike]) -> str:
     :param path: the ``.npz`` file (written to a temporary file, then renamed)
     :return: the path written
     """
-    policy = getattr(model, "policy", model)
-    arrays: dict[str, np.ndarray] = {}
-    for name in ("obs_mean", "obs_std", "goal_mean", "goal_std", "action_low", "action_high"):
-        arrays[name] = getattr(policy, name).detach().cpu().numpy()
-    if hasattr(policy, "high_actor"):
-        spec: dict[str, Any] = {
-            "kind": "hierarchical", "subgoal_space": policy.subgoal_space, "subgoal_dim": policy.subgoal_dim,
-            "subgoal_update_interval": policy.subgoal_update_interval,
-            "high": _head_spec(policy.high_actor, "high", arrays), "low": _head_spec(policy.low_actor, "low", arrays),
-        }
-        arrays["subgoal_mean"] = policy.subgoal_mean.cpu().numpy()
-        arrays["subgoal_std"] = policy.subgoal_std.cpu().numpy()
-    else:
-        spec = {"kind": "flat", "actor": _head_spec(policy.actor, "actor", arrays)}
-    spec.update(version=FORMAT_VERSION, obs_dim=policy.obs_dim, goal_dim=policy.goal_dim, action_dim=policy.action_dim)
+    spec, arrays = policy_spec(model)
     arrays["__spec__"] = np.frombuffer(json.dumps(spec).encode(), dtype=np.uint8)
     path = os.fspath(path)
     if not path.endswith(".npz"):
@@ -139,10 +160,22 @@ class NumpyPolicy:
 
     def __init__(self, path: Union[str, os.PathLike]) -> None:
         with np.load(path) as data:
-            self.arrays = {k: data[k] for k in data.files}
-        self.spec = json.loads(self.arrays.pop("__spec__").tobytes().decode())
-        if self.spec.get("version") != FORMAT_VERSION:
-            raise ValueError(f"{path}: expected format version {FORMAT_VERSION}, found {self.spec.get('version')}")
+            arrays = {k: data[k] for k in data.files}
+        spec = json.loads(arrays.pop("__spec__").tobytes().decode())
+        if spec.get("version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: expected format version {FORMAT_VERSION}, found {spec.get('version')}")
+        self._setup(spec, arrays)
+
+    @classmethod
+    def from_policy(cls, model: Any) -> "NumpyPolicy":
+        """The NumPy policy of a model in memory, on views of its CPU weights (no file, no copy): what the
+        package's policies run for ``predict(..., deterministic=True)`` on the CPU."""
+        self = cls.__new__(cls)
+        self._setup(*policy_spec(model, copy=False))
+        return self
+
+    def _setup(self, spec: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        self.spec, self.arrays = spec, arrays
         self.obs_dim, self.goal_dim = self.spec["obs_dim"], self.spec["goal_dim"]
         a = self.arrays
         self._obs_scale = (a["obs_mean"], a["obs_std"])
@@ -181,15 +214,21 @@ class NumpyPolicy:
 
     @staticmethod
     def _sequential(layers: list[tuple[Any, ...]], x: np.ndarray) -> np.ndarray:
+        # In place wherever the array is one this loop made: at batch 1 each temporary costs as much as the math.
         for layer in layers:
             if layer[0] == "linear":
-                x = x @ layer[1] + layer[2]
+                x = x @ layer[1]
+                x += layer[2]
             elif layer[0] == "layer_norm":
-                mu = x.mean(-1, keepdims=True)
-                var = ((x - mu) ** 2).mean(-1, keepdims=True)
-                x = (x - mu) / np.sqrt(var + layer[3]) * layer[1] + layer[2]
-            else:  # exact GELU
-                x = 0.5 * x * (1.0 + _erf(x * np.float32(0.7071067811865476)))
+                x = x - x.mean(-1, keepdims=True)
+                inv_std = np.mean(x * x, axis=-1, keepdims=True)
+                inv_std += layer[3]
+                np.sqrt(inv_std, out=inv_std)
+                x /= inv_std
+                x *= layer[1]
+                x += layer[2]
+            else:  # exact GELU: x * Phi(x)
+                x = x * _normal_cdf(x)
         return x.astype(np.float32, copy=False)
 
     def _head_mode(self, head: tuple[Any, ...], context: np.ndarray) -> np.ndarray:
@@ -205,10 +244,14 @@ class NumpyPolicy:
                 kept, rest = x[:, :split], x[:, split:]
                 out = self._sequential(net, np.concatenate([kept, features], axis=-1))
                 half = out.shape[1] // 2
-                shift, log_scale = out[:, :half], out[:, half:]
+                shift, log_scale = out[:, :half], out[:, half:]  # views: updated in place below
                 if bound is not None:
-                    log_scale = bound * np.tanh(log_scale / bound)
-                x = np.concatenate([kept, rest * np.exp(log_scale) + shift], axis=-1)
+                    log_scale /= bound
+                    np.tanh(log_scale, out=log_scale)
+                    log_scale *= bound
+                np.exp(log_scale, out=log_scale)
+                rest *= log_scale  # x is this loop's own array (zeros, or a permuted copy): no concatenation
+                rest += shift
             elif step[0] == "permutation":
                 x = x[:, step[1]]
             elif step[0] == "lu":
@@ -225,7 +268,9 @@ class NumpyPolicy:
         g = (goal - self._goal_scale[0]) / self._goal_scale[1]
         z = self._head_mode(self._heads["high"], np.concatenate([s, g], axis=-1))
         if self.spec["subgoal_space"] == "rep":
-            z = z * (np.sqrt(z.shape[-1]) / (np.linalg.norm(z, axis=-1, keepdims=True) + 1e-6))
+            norm = np.sqrt(np.square(z).sum(axis=-1, keepdims=True))
+            norm += 1e-6
+            z = z * (np.sqrt(z.shape[-1]) / norm)
         return z.astype(np.float32)
 
     def _act(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:

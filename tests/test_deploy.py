@@ -47,6 +47,7 @@ def test_numpy_policy_matches_torch(case, small_point_dataset, tmp_path) -> None
     if cls in (NFHIQL, HIQL):
         policy_kwargs = dict(policy_kwargs, subgoal_update_interval=2)
     model = perturbed(cls(dataset=small_point_dataset, seed=0, policy_kwargs=policy_kwargs, **extra))
+    model.policy.numpy_predict = False  # the reference: PyTorch's forward pass
     path = export_numpy(model, tmp_path / "policy")
     policy = NumpyPolicy(path)
     torch_state = numpy_state = None
@@ -65,6 +66,7 @@ def test_numpy_policy_matches_torch(case, small_point_dataset, tmp_path) -> None
 
 def test_runs_without_torch(small_point_dataset, tmp_path) -> None:
     model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-reverse"][1]))
+    model.policy.numpy_predict = False
     path = export_numpy(model, tmp_path / "policy.npz")
     obs = goal_obs(small_point_dataset, np.arange(2), np.arange(30, 32))
     expected, _ = model.predict(obs, deterministic=True)
@@ -83,3 +85,52 @@ def test_runs_without_torch(small_point_dataset, tmp_path) -> None:
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
     np.testing.assert_allclose(np.array(eval(out)), expected, atol=1e-5)
+
+
+# ---- the same NumPy pass inside the PyTorch policies' deterministic CPU predict -------------------------------
+def _predict_both(model, obs, state=None, start=None):
+    model.policy.numpy_predict = False
+    expected = model.predict(obs, state, start, deterministic=True)
+    model.policy.numpy_predict = True
+    return expected, model.predict(obs, state, start, deterministic=True)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_deterministic_predict_runs_numpy_and_matches_torch(case, small_point_dataset) -> None:
+    cls, policy_kwargs = CASES[case]
+    extra = dict(subgoal_space="state") if case == "nfhiql-state-subgoals" else {}
+    model = perturbed(cls(dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=policy_kwargs, **extra))
+    obs = goal_obs(small_point_dataset, np.arange(3), np.arange(50, 53))
+    (expected, _), (actions, _) = _predict_both(model, obs)
+    np.testing.assert_allclose(actions, expected, atol=2e-5, rtol=1e-4)
+    assert model.policy._numpy_policy(True) is not None, "the NumPy pass must be in use"
+    assert model.policy._numpy_policy(False) is None, "stochastic actions stay with PyTorch"
+    # Training changes the weights in place (fused Adam, LU factors): the next predict must see the new ones.
+    model.learn(3)
+    (expected_after, _), (actions_after, _) = _predict_both(model, obs)
+    assert not np.allclose(actions_after, actions)
+    np.testing.assert_allclose(actions_after, expected_after, atol=2e-5, rtol=1e-4)
+
+
+def test_numpy_predict_follows_loaded_and_edited_weights(small_point_dataset, tmp_path) -> None:
+    import copy
+    import pickle
+
+    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-lu-encoder-squash"][1]))
+    obs = goal_obs(small_point_dataset, np.arange(2), np.arange(40, 42))
+    before, _ = model.predict(obs, deterministic=True)
+    other = perturbed(NFHIQL(dataset=small_point_dataset, seed=5, policy_kwargs=CASES["nfhiql-lu-encoder-squash"][1]))
+    model.set_parameters(other.get_parameters())
+    (expected, _), (loaded, _) = _predict_both(model, obs)
+    assert not np.allclose(loaded, before)
+    np.testing.assert_allclose(loaded, expected, atol=2e-5, rtol=1e-4)
+    # A copy predicts on its own weights, not on views of the original's.
+    clone = copy.deepcopy(model.policy)
+    pickle.loads(pickle.dumps(model.policy))
+    with th.no_grad():
+        for p in model.policy.parameters():
+            p.mul_(0.5)
+    model.policy.set_training_mode(True)  # what learn() does before it changes weights
+    np.testing.assert_allclose(clone.predict(obs, deterministic=True)[0], loaded, atol=1e-6)
+    (expected, _), (halved, _) = _predict_both(model, obs)
+    np.testing.assert_allclose(halved, expected, atol=2e-5, rtol=1e-4)

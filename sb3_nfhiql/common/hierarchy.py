@@ -66,17 +66,25 @@ def hierarchical_step(
     """
     n = len(obs)
     if state is None:
-        state = initial_state(n, subgoal_dim, goal.shape[1])
-    subgoal, held, planned_for = (np.array(s, copy=True) for s in state)
-    if len(subgoal) != n:
-        raise ValueError(f"state: expected {n} rows (one per env), found {len(subgoal)}")
-    replan = (held >= subgoal_update_interval) | (planned_for != goal).any(axis=1)
-    if episode_start is not None:
-        replan |= np.asarray(episode_start, dtype=bool).reshape(n)
-    if replan.any():
+        replan_all = True
+    else:
+        subgoal, held, planned_for = state
+        if len(subgoal) != n:
+            raise ValueError(f"state: expected {n} rows (one per env), found {len(subgoal)}")
+        replan = (held >= subgoal_update_interval) | (planned_for != goal).any(axis=1)
+        if episode_start is not None:
+            replan |= np.asarray(episode_start, dtype=bool).reshape(n)
+        replan_all = bool(replan.all())
+    # The caller's state is never written to: new arrays where anything changes.
+    if replan_all:  # every step at subgoal_update_interval=1: no row selection
+        subgoal, held, planned_for = propose(obs, goal), np.ones(n, np.int64), goal.copy()
+    elif replan.any():
         rows = np.flatnonzero(replan)
+        subgoal, planned_for = subgoal.copy(), planned_for.copy()
         subgoal[rows] = propose(obs[rows], goal[rows])
-        held[rows] = 0
         planned_for[rows] = goal[rows]
-    held += 1
+        held = held + 1
+        held[rows] = 1
+    else:
+        held = held + 1
     return act(obs, subgoal), (subgoal, held, planned_for)

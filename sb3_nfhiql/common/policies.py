@@ -3,7 +3,7 @@ input scaling, batching of ``predict`` inputs, head construction and the optimis
 
 from __future__ import annotations
 
-from typing import Any, Optional, Union
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 import numpy as np
 import torch as th
@@ -16,6 +16,9 @@ from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.flows import ConditionalRealNVP
 from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
 from sb3_nfhiql.common.hierarchy import as_goal_batch
+
+if TYPE_CHECKING:
+    from sb3_nfhiql.deploy import NumpyPolicy
 
 ACTOR_HEADS = ("flow", "gaussian")
 
@@ -61,6 +64,11 @@ class GoalConditionedPolicy(BasePolicy):
     :param optimizer_class: the optimiser (Adam by default, fused where the device supports it)
     :param optimizer_kwargs: its arguments
     """
+
+    #: ``predict(..., deterministic=True)`` on the CPU runs the NumPy forward pass of :mod:`sb3_nfhiql.deploy` on
+    #: views of the weights: for one observation, per-operator overhead is most of PyTorch's time
+    #: (benchmarks/RESULTS.md). Set False on an instance to predict with PyTorch.
+    numpy_predict: bool = True
 
     def __init__(
         self,
@@ -137,6 +145,51 @@ class GoalConditionedPolicy(BasePolicy):
         if deterministic:
             return head.deterministic(context)
         return head.sample(context, temperature=self.temperature)
+
+    # ---- the NumPy forward pass of deterministic CPU predict ---------------------------------------------
+    def _numpy_policy(self, deterministic: bool) -> Optional["NumpyPolicy"]:
+        """The cached NumPy policy on views of the weights, or None where PyTorch must predict (stochastic
+        actions, another device, a head or layer the NumPy pass does not have)."""
+        if not (deterministic and self.numpy_predict and self.device.type == "cpu"):
+            return None
+        engine = self.__dict__.get("_numpy_engine")
+        if engine is None:
+            from sb3_nfhiql.deploy import NumpyPolicy
+
+            try:
+                if any(head.deterministic_strategy != "zero" for head in self.flow_heads()):
+                    raise ValueError("only the 'zero' deterministic strategy has a NumPy pass")
+                engine = NumpyPolicy.from_policy(self)
+            except ValueError:
+                engine = False
+            self.__dict__["_numpy_engine"] = engine
+        return engine or None
+
+    def _drop_numpy_policy(self) -> None:
+        # Views follow in-place updates, but derived arrays (LU products) and replaced tensors do not: rebuilt on
+        # the next call after anything that may change the weights (training mode, loading, moving, casting).
+        self.__dict__["_numpy_engine"] = None
+
+    def train(self, mode: bool = True) -> "GoalConditionedPolicy":
+        self._drop_numpy_policy()
+        return super().train(mode)
+
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> "GoalConditionedPolicy":
+        self._drop_numpy_policy()
+        return super()._apply(fn, *args, **kwargs)
+
+    def load_state_dict(self, state_dict: Any, *args: Any, **kwargs: Any) -> Any:
+        self._drop_numpy_policy()
+        return super().load_state_dict(state_dict, *args, **kwargs)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_numpy_engine"] = None  # views into this process's tensors
+        return state
+
+    def flow_heads(self) -> list[ConditionalHead]:
+        """The actor heads (flows or Gaussians)."""
+        raise NotImplementedError
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -154,6 +154,10 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         """
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)
+        engine = self._numpy_policy(deterministic)
+        if engine is not None:
+            engine.spec["subgoal_update_interval"] = self.subgoal_update_interval
+            return engine.predict(observation, state, episode_start)
         obs_np, goal_np, unbatched = self._as_batch(observation)
 
         def propose(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
