@@ -3,6 +3,7 @@
     python benchmarks/compare.py --config cpu --seeds 0 1 2 --workers 2          # sized for a 2-core CPU
     python benchmarks/compare.py --config full --device cuda --seeds 0 1 2 3 4    # the paper's protocol (1M steps)
     python benchmarks/compare.py --report-only --out benchmarks/out/compare       # table and plots from raw results
+    python benchmarks/compare.py --config cpu --max-episodes 100 --out benchmarks/out/scarce  # 100 vs 50 episodes
 
 Each run trains from a fresh copy of the dataset (``fraction`` keeps a seeded random half of the episodes; the
 seed of the split is the run's seed), evaluates on the 5 tasks at regular points, and reports the mean of the
@@ -52,6 +53,7 @@ class Run:
     device: str
     threads: int
     data_dir: str
+    max_episodes: int | None = None
 
 
 def run_one(run: Run) -> dict[str, Any]:
@@ -73,7 +75,12 @@ def run_one(run: Run) -> dict[str, Any]:
 
     # Built-in datasets are generated; the others (antmaze, antsoccer) are OGBench files the user downloaded.
     source = hp.dataset or (run.task if run.task in BUILTIN_DATASETS else str(pathlib.Path(run.data_dir) / f"{run.task}.npz"))
-    dataset = load_dataset(source, fraction=None if run.fraction == 1.0 else run.fraction, seed=run.seed)
+    if run.max_episodes is None:
+        dataset = load_dataset(source, fraction=None if run.fraction == 1.0 else run.fraction, seed=run.seed)
+    else:  # a scarce-data regime: the first max_episodes episodes are "100%", a seeded half of them "50%"
+        dataset = load_dataset(source, num_episodes=run.max_episodes)
+        if run.fraction != 1.0:
+            dataset = dataset.subsample(fraction=run.fraction, seed=run.seed)
     model = cls(hp.policy, dataset=dataset, seed=run.seed, device=run.device, **kwargs)
     eval_cb = GoalEvalCallback(
         run.task, eval_freq=max(steps // run.n_evals, 1), episodes_per_task=run.episodes_per_task,
@@ -180,6 +187,8 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-dir", default=str(pathlib.Path("~/.ogbench/data").expanduser()),
                         help="folder of OGBench .npz files for tasks without a built-in generator")
+    parser.add_argument("--max-episodes", type=int, default=None,
+                        help="keep the first N episodes as the 100%% dataset (a scarce-data regime)")
     parser.add_argument("--out", default="benchmarks/out/compare")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()
@@ -194,7 +203,7 @@ def main() -> None:
                 done.add((r["algo"], r["task"], r["fraction"], r["seed"]))
         runs = [
             Run(a, t, f, s, cfg["preset"], args.n_timesteps or cfg["n_timesteps"], cfg["n_evals"],
-                cfg["episodes_per_task"], cfg["n_eval_envs"], args.device, args.threads, args.data_dir)
+                cfg["episodes_per_task"], cfg["n_eval_envs"], args.device, args.threads, args.data_dir, args.max_episodes)
             for s, t, f, a in itertools.product(
                 args.seeds, args.tasks or cfg["tasks"], args.fractions or cfg["fractions"], args.algos or cfg["algos"]
             )

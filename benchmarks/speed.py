@@ -1,5 +1,7 @@
 """Speed of every algorithm: ms per gradient step (bare update and through ``learn``), the same in calibration
-matmuls measured in the same process, GFLOP/s, ``predict`` latency and sampler cost.
+matmuls measured in the same process, GFLOP/s, ``predict`` latency and sampler cost. ``predict`` is the public
+call (deterministic, so on the CPU the NumPy pass on the live weights); "torch pass" is the same call with
+``policy.numpy_predict = False``; "exported" is :class:`sb3_nfhiql.deploy.NumpyPolicy` loaded from a file.
 
     python benchmarks/speed.py                       # default sizes (antmaze shapes, batch 1024, 512x3) and cpu config
     python benchmarks/speed.py --algos nfhiql hiql --threads 1 2 --steps 50
@@ -116,6 +118,10 @@ def measure(
     batch = {"observation": ds.observations[:64], "desired_goal": ds.observations[100:164]}
     predict_1 = 1000 * statistics.median(timed(lambda: model.predict(one, deterministic=True), 300, 30, device))
     predict_64 = 1000 * statistics.median(timed(lambda: model.predict(batch, deterministic=True), 100, 10, device))
+    model.policy.numpy_predict = False  # PyTorch's own forward pass, for comparison
+    torch_1 = 1000 * statistics.median(timed(lambda: model.predict(one, deterministic=True), 300, 30, device))
+    torch_64 = 1000 * statistics.median(timed(lambda: model.predict(batch, deterministic=True), 100, 10, device))
+    model.policy.numpy_predict = True
     with tempfile.TemporaryDirectory() as tmp:
         exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
     numpy_1 = 1000 * statistics.median(timed(lambda: exported.predict(one), 300, 30, th.device("cpu")))
@@ -124,6 +130,7 @@ def measure(
         "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
         "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
         "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64, "numpy_predict_1_ms": numpy_1,
+        "torch_predict_1_ms": torch_1, "torch_predict_64_ms": torch_64,
     }
 
 
@@ -153,18 +160,20 @@ def main() -> None:
                 print(
                     f"{algo:8s} {size:7s} {args.matmul_precision} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
                     f" = {row['calib_matmuls_per_step']:6.1f} calib ({calib:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
-                    f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms (numpy 1: {row['numpy_predict_1_ms']:.2f}),"
+                    f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms (torch pass"
+                    f" {row['torch_predict_1_ms']:.2f}/{row['torch_predict_64_ms']:.2f}, exported 1: {row['numpy_predict_1_ms']:.2f}),"
                     f" sampler {row['sampler_ms']:.3f} ms",
                     flush=True,
                 )
     header = ("| algo | size | compiled | matmul precision | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
-              "| predict 64 (ms) | NumPy predict 1 (ms) | sampler (ms) |")
-    print("\n" + header + "\n" + "|---" * 14 + "|")
+              "| predict 64 (ms) | torch pass 1 / 64 (ms) | exported 1 (ms) | sampler (ms) |")
+    print("\n" + header + "\n" + "|---" * 15 + "|")
     for r in rows:
         print(
             f"| {r['algo']} | {r['size']} | {'yes' if r['compiled'] else 'no'} | {r['matmul_precision']} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
             f"{r['calib_matmuls_per_step']:.1f} | {r['gflop_per_step']:.1f} | {r['gflops']:.0f} | {r['predict_1_ms']:.2f} | "
-            f"{r['predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | {r['sampler_ms']:.3f} |"
+            f"{r['predict_64_ms']:.2f} | {r['torch_predict_1_ms']:.2f} / {r['torch_predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | "
+            f"{r['sampler_ms']:.3f} |"
         )
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

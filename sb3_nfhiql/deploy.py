@@ -176,6 +176,8 @@ class NumpyPolicy:
 
     def _setup(self, spec: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
         self.spec, self.arrays = spec, arrays
+        #: entries of the largest weight matrix: ``rows * largest_layer`` sizes the biggest product of a call
+        self.largest_layer = max((a.size for k, a in arrays.items() if k.endswith(".w") and a.ndim == 2), default=0)
         self.obs_dim, self.goal_dim = self.spec["obs_dim"], self.spec["goal_dim"]
         a = self.arrays
         self._obs_scale = (a["obs_mean"], a["obs_std"])

@@ -24,3 +24,22 @@ def test_report_table_and_plots(tmp_path) -> None:
     assert "| pointmaze-medium-navigate-v0 | 50.0 ± 14.1 (n=2) | 20.0 ± 14.1 (n=2) |" in table
     assert "| pointmaze-medium-navigate-v0 | +10.0 | +40.0 |" in table
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "fractions.png").stat().st_size > 1000
+
+
+def test_gpu_check_runs_its_code_path_on_cpu(tmp_path) -> None:
+    """benchmarks/gpu_check.py is the one prepared device script: here it must at least run end to end."""
+    import gpu_check
+
+    out = tmp_path / "gpu_check.json"
+    argv = sys.argv
+    sys.argv = ["gpu_check.py", "--device", "cpu", "--sizes", "cpu", "--steps", "2", "--precisions", "highest",
+                "--no-compile", "--out", str(out)]
+    try:
+        gpu_check.main()
+    finally:
+        sys.argv = argv
+    result = json.loads(out.read_text())
+    assert result["correctness"]["ok"], result["correctness"]
+    assert {"value_loss", "high_actor_loss", "low_actor_loss"} <= set(result["correctness"])
+    (timing,) = result["timings"]
+    assert timing["precision"] == "highest" and timing["ms_per_step"] > 0

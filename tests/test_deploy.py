@@ -134,3 +134,16 @@ def test_numpy_predict_follows_loaded_and_edited_weights(small_point_dataset, tm
     np.testing.assert_allclose(clone.predict(obs, deterministic=True)[0], loaded, atol=1e-6)
     (expected, _), (halved, _) = _predict_both(model, obs)
     np.testing.assert_allclose(halved, expected, atol=2e-5, rtol=1e-4)
+
+
+def test_large_batches_stay_with_torch(small_point_dataset) -> None:
+    from sb3_nfhiql.common.policies import NUMPY_PREDICT_MAX_WORK
+
+    model = HIQL(dataset=small_point_dataset, seed=0, policy_kwargs=dict(value_hidden=(32,)))  # 3x512 actors
+    policy = model.policy
+    assert policy._numpy_policy(True, rows=1) is not None
+    assert policy._numpy_policy(True, rows=1).largest_layer == 512 * 512 <= NUMPY_PREDICT_MAX_WORK
+    assert policy._numpy_policy(True, rows=2) is None, "OpenBLAS would thread this product"
+    obs = goal_obs(small_point_dataset, np.arange(8), np.arange(50, 58))
+    (expected, _), (actions, _) = _predict_both(model, obs)
+    np.testing.assert_array_equal(actions, expected)

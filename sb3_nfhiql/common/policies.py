@@ -22,6 +22,11 @@ if TYPE_CHECKING:
 
 ACTOR_HEADS = ("flow", "gaussian")
 
+# The NumPy pass serves products up to this many multiply-adds per layer (one row through 512x512). OpenBLAS
+# splits larger ones over threads, whose hand-offs cost milliseconds when the cores are busy (measured: a
+# (64, 256) @ (256, 256) product took 16 ms with the CPU oversubscribed, against 0.3 ms for PyTorch's call).
+NUMPY_PREDICT_MAX_WORK = 512 * 512
+
 
 def goal_space_dims(observation_space: spaces.Space) -> tuple[int, int]:
     """``(obs_dim, goal_dim)`` of a goal-env Dict space; a clear error for anything else."""
@@ -137,6 +142,15 @@ class GoalConditionedPolicy(BasePolicy):
         return th.maximum(th.minimum(actions, self.action_high), self.action_low)
 
     # ---- prediction helpers -----------------------------------------------------------------------------
+    @staticmethod
+    def _rows(observation: Any) -> int:
+        """How many envs a ``predict`` call serves (1 for anything malformed: the full check comes later)."""
+        try:
+            shape = np.shape(observation["observation"])
+        except (KeyError, TypeError, IndexError):
+            return 1
+        return shape[0] if len(shape) == 2 else 1
+
     def _as_batch(self, observation: Union[dict[str, np.ndarray], Any]) -> tuple[np.ndarray, np.ndarray, bool]:
         """``(obs [n, obs_dim], goal [n, goal_dim], unbatched)`` as float32, or a ValueError naming the key."""
         return as_goal_batch(observation, self.obs_dim, self.goal_dim)
@@ -147,9 +161,9 @@ class GoalConditionedPolicy(BasePolicy):
         return head.sample(context, temperature=self.temperature)
 
     # ---- the NumPy forward pass of deterministic CPU predict ---------------------------------------------
-    def _numpy_policy(self, deterministic: bool) -> Optional["NumpyPolicy"]:
+    def _numpy_policy(self, deterministic: bool, rows: int = 1) -> Optional["NumpyPolicy"]:
         """The cached NumPy policy on views of the weights, or None where PyTorch must predict (stochastic
-        actions, another device, a head or layer the NumPy pass does not have)."""
+        actions, another device, a head or layer the NumPy pass does not have, batches too large for it)."""
         if not (deterministic and self.numpy_predict and self.device.type == "cpu"):
             return None
         engine = self.__dict__.get("_numpy_engine")
@@ -163,7 +177,9 @@ class GoalConditionedPolicy(BasePolicy):
             except ValueError:
                 engine = False
             self.__dict__["_numpy_engine"] = engine
-        return engine or None
+        if not engine or rows * engine.largest_layer > NUMPY_PREDICT_MAX_WORK:
+            return None
+        return engine
 
     def _drop_numpy_policy(self) -> None:
         # Views follow in-place updates, but derived arrays (LU products) and replaced tensors do not: rebuilt on

@@ -85,7 +85,7 @@ class GCBCPolicy(GoalConditionedPolicy):
         """
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)
-        engine = self._numpy_policy(deterministic)
+        engine = self._numpy_policy(deterministic, self._rows(observation))
         if engine is not None:
             return engine.predict(observation, None, None)[0], state
         obs_np, goal_np, unbatched = self._as_batch(observation)

@@ -154,7 +154,7 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         """
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)
-        engine = self._numpy_policy(deterministic)
+        engine = self._numpy_policy(deterministic, self._rows(observation))
         if engine is not None:
             engine.spec["subgoal_update_interval"] = self.subgoal_update_interval
             return engine.predict(observation, state, episode_start)
