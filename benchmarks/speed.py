@@ -7,6 +7,7 @@ call (deterministic, so on the CPU the NumPy pass on the live weights); "torch p
     python benchmarks/speed.py --algos nfhiql hiql --threads 1 2 --steps 50
     python benchmarks/speed.py --device cuda
     python benchmarks/speed.py --matmul-precision medium   # bfloat16 matmuls inside (AMX CPUs, CUDA)
+    python benchmarks/speed.py --algos hiql nfhiql --sizes default --interleave 5 --steps 20   # A/B, turn by turn
 
 Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32)
 measured in the same process is the figure to compare. The calibration always runs at full float32 precision,
@@ -84,17 +85,58 @@ def calibration_ms(device: th.device, iters: int = 200) -> float:
         return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
 
 
-def measure(
-    algo: str, size_name: str, steps: int, device: th.device, calib: float, compile_losses: bool, precision: str = "highest"
-) -> dict[str, Any]:
+def build_model(algo: str, size_name: str, device: th.device, precision: str = "highest") -> Any:
     size = SIZES[size_name]
     ds = synthetic_dataset(size["obs_dim"], size["act_dim"])
-    cls = get_algo(algo)
-    model = cls(
+    model = get_algo(algo)(
         dataset=ds, batch_size=size["batch_size"], policy_kwargs=policy_kwargs(algo, size), matmul_precision=precision,
         device=device, seed=0,
     )
     model.policy.set_training_mode(True)
+    return model
+
+
+def interleaved(
+    algos: list[str], size_name: str, precisions: list[str], compiled: list[bool], repeats: int, steps: int,
+    device: th.device,
+) -> list[dict[str, Any]]:
+    """Step cost of several configurations measured turn by turn, ``repeats`` rounds, each round against a fresh
+    calibration: on a shared machine the load drifts over minutes, and only ratios taken side by side hold."""
+    models = {}
+    for algo in algos:
+        for precision in precisions:
+            for compile_losses in compiled:
+                model = build_model(algo, size_name, device, precision)
+                if compile_losses:
+                    model._maybe_compile(10**9)
+                for _ in range(5):  # warm-up (and compilation)
+                    model.train_step()
+                models[(algo, precision, compile_losses)] = model
+    ratios: dict[tuple[str, str, bool], list[float]] = {k: [] for k in models}
+    times: dict[tuple[str, str, bool], list[float]] = {k: [] for k in models}
+    calibs = []
+    for _ in range(repeats):
+        calib = calibration_ms(device, iters=100)
+        calibs.append(calib)
+        for key, model in models.items():
+            ms = 1000 * statistics.median(timed(model.train_step, steps, 2, device))
+            times[key].append(ms)
+            ratios[key].append(ms / calib)
+    return [
+        {"algo": a, "size": size_name, "matmul_precision": p, "compiled": c, "repeats": repeats, "steps": steps,
+         "ms_per_step": statistics.median(times[(a, p, c)]), "calib_matmuls_per_step": statistics.median(ratios[(a, p, c)]),
+         "calib_matmuls_min": min(ratios[(a, p, c)]), "calib_matmuls_max": max(ratios[(a, p, c)]),
+         "calib_ms": statistics.median(calibs)}
+        for (a, p, c) in models
+    ]
+
+
+def measure(
+    algo: str, size_name: str, steps: int, device: th.device, calib: float, compile_losses: bool, precision: str = "highest"
+) -> dict[str, Any]:
+    size = SIZES[size_name]
+    model = build_model(algo, size_name, device, precision)
+    ds = model.dataset
     with FlopCounterMode(display=False) as counter:
         model.train_step()
     gflop = counter.get_total_flops() / 1e9
@@ -146,8 +188,26 @@ def main() -> None:
         "--matmul-precision", default="highest", choices=MATMUL_PRECISIONS, help="the models' matmul_precision while training"
     )
     parser.add_argument("--out", default="benchmarks/out/speed.json")
+    parser.add_argument("--interleave", type=int, default=0, metavar="R",
+                        help="only ms per step, every --algos x --precisions x (eager, compiled) configuration "
+                        "measured turn by turn in R rounds (the figure to compare on a shared machine)")
+    parser.add_argument("--precisions", nargs="+", default=["highest", "medium"], choices=MATMUL_PRECISIONS,
+                        help="with --interleave")
     args = parser.parse_args()
     device = th.device(args.device)
+    if args.interleave:
+        th.set_num_threads(args.threads[0])
+        rows = interleaved(args.algos, args.sizes[0], args.precisions, [False, True], args.interleave, args.steps, device)
+        print("| algo | size | matmul precision | compiled | ms/step | calib matmuls (median, min-max over rounds) |")
+        print("|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['algo']} | {r['size']} | {r['matmul_precision']} | {'yes' if r['compiled'] else 'no'} | "
+                  f"{r['ms_per_step']:.1f} | {r['calib_matmuls_per_step']:.1f} ({r['calib_matmuls_min']:.1f}-{r['calib_matmuls_max']:.1f}) |")
+        out = pathlib.Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "torch": th.__version__,
+                                   "threads": args.threads[0], "rows": rows}, indent=2))
+        return
     rows = []
     for threads in args.threads:
         th.set_num_threads(threads)
