@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import subprocess
@@ -15,6 +16,7 @@ from conftest import PointGoalEnv
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from test_nfhiql import small_model
 
+import sb3_nfhiql
 from sb3_nfhiql import NFHIQL, load_dataset
 from sb3_nfhiql.common.offline_algorithm import CheckpointError, NonFiniteError
 
@@ -191,3 +193,29 @@ def test_unknown_environment_is_named() -> None:
 
     with pytest.raises(Exception, match="no-such-env"):
         make_goal_env("no-such-env-v0")
+
+
+def test_zip_with_other_networks_gets_a_clear_error(small_point_dataset, tmp_path) -> None:
+    """A 0.1.0 zip (LayerNorm before GELU: other state-dict keys) must say what is wrong, not dump torch's error."""
+    import json
+
+    model = small_model(small_point_dataset)
+    assert model.package_version == sb3_nfhiql.__version__
+    model.save(tmp_path / "new.zip")
+    with zipfile.ZipFile(tmp_path / "new.zip") as src, zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for item in src.infolist():
+            content = src.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(content)
+                del data["package_version"]
+                content = json.dumps(data).encode()
+            elif item.filename == "policy.pth":
+                state = th.load(io.BytesIO(content))
+                state = {k.replace("goal_rep.net.2.", "goal_rep.net.1."): v for k, v in state.items()}
+                buffer = io.BytesIO()
+                th.save(state, buffer)
+                content = buffer.getvalue()
+            dst.writestr(item, content)
+    with pytest.raises(CheckpointError, match=r"written by sb3-nfhiql 0.1.0 or earlier.*changed in 0.2.0"):
+        NFHIQL.load(tmp_path / "old.zip")
+    assert NFHIQL.load(tmp_path / "new.zip").package_version == sb3_nfhiql.__version__

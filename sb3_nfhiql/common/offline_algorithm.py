@@ -4,6 +4,7 @@ that counts gradient steps, logging, non-finite checks and atomic saves."""
 from __future__ import annotations
 
 import io
+import json
 import math
 import os
 import pathlib
@@ -30,6 +31,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.networks import polyak_update
+from sb3_nfhiql.version import __version__
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
 
@@ -40,6 +42,16 @@ COMPILE_MIN_STEPS = 20_000
 # torch.set_float32_matmul_precision's levels. "medium" lets float32 matmuls run in bfloat16 inside (AMX or
 # AVX512-BF16 CPUs, CUDA), "high" in TF32 (CUDA): weights and activations stay float32, as with TF32 on a GPU.
 MATMUL_PRECISIONS = ("highest", "high", "medium")
+
+
+def _written_by(path: Any) -> str:
+    """The sb3-nfhiql version recorded in a model zip ("0.1.0 or earlier" when none is)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            version = json.loads(zf.read("data")).get("package_version")
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        version = None
+    return f"sb3-nfhiql {version}" if isinstance(version, str) else "sb3-nfhiql 0.1.0 or earlier"
 
 
 class NonFiniteError(FloatingPointError):
@@ -184,6 +196,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.max_grad_norm = max_grad_norm
         self.compile_losses = compile_losses
         self.matmul_precision = matmul_precision
+        self.package_version = __version__  # saved with the model: which networks a zip holds
         # Random streams saved with a checkpoint (empty: nothing to restore).
         self.sampler_rng_state = th.zeros(0, dtype=th.uint8)
         self.torch_rng_state = th.zeros(0, dtype=th.uint8)
@@ -461,6 +474,16 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                     f"{'a corrupted member ' + repr(broken) if broken else sorted(names)}"
                 )
             path = p
-        model = super().load(path, env=env, device=device, **kwargs)
+        try:
+            model = super().load(path, env=env, device=device, **kwargs)
+        except RuntimeError as e:
+            if "state_dict" not in str(e):
+                raise
+            written_by = _written_by(path)
+            raise CheckpointError(
+                f"path {str(path)!r}: expected the networks of sb3-nfhiql {__version__}, found a zip written by "
+                f"{written_by} whose parameters do not match ({str(e).splitlines()[0]}). The layer order and "
+                "initialisation changed in 0.2.0 (CHANGELOG.md): retrain, or load it with the version that wrote it."
+            ) from e
         model._restore_rng()  # when the dataset came in through kwargs, the sampler exists already
         return model
