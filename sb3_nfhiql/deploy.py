@@ -296,7 +296,6 @@ class NumpyPolicy:
             actions = self._clip(self._head_mode(self._heads["actor"], np.concatenate([s, g], axis=-1)))
         else:
             actions, state = hierarchical_step(
-                obs, goal, state, episode_start, self.spec["subgoal_update_interval"], self.spec["subgoal_dim"],
-                self._propose, self._act,
+                obs, goal, state, episode_start, self.spec["subgoal_update_interval"], self._propose, self._act
             )
         return (actions[0] if unbatched else actions), state

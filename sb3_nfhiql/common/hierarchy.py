@@ -49,7 +49,6 @@ def hierarchical_step(
     state: Optional[PolicyState],
     episode_start: Optional[np.ndarray],
     subgoal_update_interval: int,
-    subgoal_dim: int,
     propose: Callable[[np.ndarray, np.ndarray], np.ndarray],
     act: Callable[[np.ndarray, np.ndarray], np.ndarray],
 ) -> tuple[np.ndarray, PolicyState]:
@@ -58,7 +57,7 @@ def hierarchical_step(
 
     :param obs: ``[n, obs_dim]``
     :param goal: ``[n, goal_dim]``
-    :param state: the previous state (None: a fresh one)
+    :param state: the previous state (None: plan for every env)
     :param episode_start: ``[n]`` bools (None: no episode starts)
     :param propose: ``(obs rows, goal rows) -> subgoals``
     :param act: ``(obs, subgoals) -> actions``

@@ -167,7 +167,7 @@ class NFHIQLPolicy(GoalConditionedPolicy):
             return self.act(self._tensor(obs), self._tensor(subgoal), deterministic).cpu().numpy()
 
         actions, state = hierarchical_step(
-            obs_np, goal_np, state, episode_start, self.subgoal_update_interval, self.subgoal_dim, propose, act
+            obs_np, goal_np, state, episode_start, self.subgoal_update_interval, propose, act
         )
         actions = actions.reshape((len(obs_np), *self.action_space.shape))
         return (actions[0] if unbatched else actions), state
