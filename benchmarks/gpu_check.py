@@ -25,7 +25,7 @@ import torch as th
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from speed import SIZES, policy_kwargs, synthetic_dataset  # noqa: E402
+from speed import SIZES, build_model, timed  # noqa: E402
 
 from sb3_nfhiql import NFHIQL  # noqa: E402
 from sb3_nfhiql.common.buffers import GoalBatch  # noqa: E402
@@ -35,12 +35,9 @@ LOSSES = ("value_loss", "high_actor_loss", "low_actor_loss")
 
 
 def build(size_name: str, device: str) -> NFHIQL:
-    size = SIZES[size_name]
-    ds = synthetic_dataset(size["obs_dim"], size["act_dim"])
-    # No flow target noise: the two devices would draw it differently.
-    kwargs = policy_kwargs("nfhiql", size)
-    kwargs["high_actor_kwargs"] = dict(kwargs["high_actor_kwargs"], noise_std=0.0)
-    return NFHIQL(dataset=ds, batch_size=size["batch_size"], policy_kwargs=kwargs, device=device, seed=0)
+    model = build_model("nfhiql", size_name, th.device(device))
+    model.policy.high_actor.noise_std = 0.0  # flow target noise: the two devices would draw it differently
+    return model
 
 
 def batch_to(batch: GoalBatch, device: th.device) -> GoalBatch:
@@ -50,8 +47,6 @@ def batch_to(batch: GoalBatch, device: th.device) -> GoalBatch:
 def check_correctness(size_name: str, device: str) -> dict[str, Any]:
     cpu, dev = build(size_name, "cpu"), build(size_name, device)
     dev.policy.load_state_dict(cpu.policy.state_dict())
-    for model in (cpu, dev):
-        model.policy.set_training_mode(True)
     assert cpu.sampler is not None
     batch = cpu.sampler.sample(cpu.batch_size)
     out: dict[str, Any] = {}
@@ -76,21 +71,11 @@ def check_correctness(size_name: str, device: str) -> dict[str, Any]:
 def time_steps(size_name: str, device: str, precision: str, compiled: bool, steps: int) -> dict[str, Any]:
     model = build(size_name, device)
     model.matmul_precision = precision
-    model.policy.set_training_mode(True)
     t0 = time.perf_counter()
     if compiled:
         model._maybe_compile(10**9)
-    for _ in range(3 if compiled else 10):
-        model.train_step()
-    sync = th.cuda.synchronize if model.device.type == "cuda" else (lambda: None)
-    sync()
-    warmup_s = time.perf_counter() - t0
-    times = []
-    for _ in range(steps):
-        t = time.perf_counter()
-        model.train_step()
-        sync()
-        times.append(time.perf_counter() - t)
+    times = timed(model.train_step, steps, 3 if compiled else 10, model.device)
+    warmup_s = time.perf_counter() - t0 - sum(times)
     ms = 1000 * statistics.median(times)
     return {"precision": precision, "compiled": compiled, "ms_per_step": ms, "warmup_s": warmup_s,
             "minutes_per_1M": ms * 1e6 / 60_000, "meets_1_8_ms": ms <= 1.8}

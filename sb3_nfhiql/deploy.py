@@ -223,10 +223,10 @@ class NumpyPolicy:
                 x += layer[2]
             elif layer[0] == "layer_norm":
                 x = x - x.mean(-1, keepdims=True)
-                inv_std = np.mean(x * x, axis=-1, keepdims=True)
-                inv_std += layer[3]
-                np.sqrt(inv_std, out=inv_std)
-                x /= inv_std
+                std = np.mean(x * x, axis=-1, keepdims=True)
+                std += layer[3]
+                np.sqrt(std, out=std)
+                x /= std
                 x *= layer[1]
                 x += layer[2]
             else:  # exact GELU: x * Phi(x)

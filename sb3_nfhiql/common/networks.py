@@ -10,10 +10,15 @@ from torch import nn
 from torch.nn import functional as F
 
 
+def reference_bound(fan_in: int, fan_out: int, scale: float = 1.0) -> float:
+    """``b = sqrt(3 scale / fan_avg)`` of OGBench's (flax's) variance-scaling uniform initialisation."""
+    return math.sqrt(6.0 * scale / (fan_in + fan_out))
+
+
 def reference_init_(linear: nn.Linear, scale: float = 1.0) -> nn.Linear:
-    """OGBench's (flax's) initialisation: weights ``U(-b, b)``, ``b = sqrt(3 scale / fan_avg)``; zero bias."""
+    """OGBench's initialisation: weights ``U(-b, b)`` with :func:`reference_bound`; zero bias."""
     fan_out, fan_in = linear.weight.shape
-    bound = math.sqrt(6.0 * scale / (fan_in + fan_out))
+    bound = reference_bound(fan_in, fan_out, scale)
     with th.no_grad():
         linear.weight.uniform_(-bound, bound)
         linear.bias.zero_()
@@ -82,7 +87,7 @@ class EnsembleMLP(nn.Module):
         self.ln_biases = nn.ParameterList()
         for i, (fan_in, fan_out) in enumerate(zip(dims[:-1], dims[1:])):
             # reference_init_, member by member.
-            bound = math.sqrt(6.0 / (fan_in + fan_out))
+            bound = reference_bound(fan_in, fan_out)
             self.weights.append(nn.Parameter(th.empty(n, fan_in, fan_out).uniform_(-bound, bound)))
             self.biases.append(nn.Parameter(th.zeros(n, 1, fan_out)))
             if layer_norm and i < len(hidden):

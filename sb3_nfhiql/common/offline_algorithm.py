@@ -144,7 +144,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         ``COMPILE_MIN_STEPS`` steps, where the ~40 s compilation pays off; eager fallback if compilation fails)
     :param matmul_precision: float32 matmul precision while training (``torch.set_float32_matmul_precision``):
         ``"medium"`` computes matmuls in bfloat16 on CPUs with AMX/AVX512-BF16 and on CUDA, ``"high"`` in TF32
-        on CUDA, ``"highest"`` in float32; None leaves torch's setting. Restored when ``learn`` returns.
+        on CUDA, ``"highest"`` in float32; None leaves torch's setting. Set for each gradient step only.
     :param dataset_kwargs: arguments of ``load_dataset`` when ``dataset`` is a path or a name
     :param tensorboard_log: TensorBoard folder
     :param verbose: 0 silent, 1 info
