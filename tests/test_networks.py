@@ -43,10 +43,9 @@ def test_gaussian_head_starts_near_zero_actions() -> None:
 def test_ensemble_members_are_independent_mlps(layer_norm: bool) -> None:
     th.manual_seed(0)
     ens = EnsembleMLP(3, 5, (16, 16), out_dim=2, layer_norm=layer_norm)
-    with th.no_grad():  # non-trivial LayerNorm affines, different per member
-        for w, b in zip(ens.ln_weights, ens.ln_biases):
-            w.normal_()
-            b.normal_()
+    with th.no_grad():  # non-trivial biases and LayerNorm affines, different per member
+        for p in [*ens.biases, *ens.ln_weights, *ens.ln_biases]:
+            p.normal_()
     x = th.randn(7, 5)
     shared, stacked = ens(x), ens(x.expand(3, 7, 5).contiguous())
     assert shared.shape == (3, 7, 2)
@@ -63,6 +62,15 @@ def test_ensemble_members_are_independent_mlps(layer_norm: bool) -> None:
                 ln.weight.copy_(ens.ln_weights[k][i, 0])
                 ln.bias.copy_(ens.ln_biases[k][i, 0])
         th.testing.assert_close(shared[i], ref(x))
+
+
+def test_ensemble_gradients_reach_each_member_alone() -> None:
+    th.manual_seed(0)
+    ens = EnsembleMLP(2, 4, (8, 8), out_dim=1)
+    ens(th.randn(5, 4))[1].sum().backward()  # member 1 only
+    for group in (ens.weights, ens.biases, ens.ln_weights, ens.ln_biases):
+        for p in group:
+            assert p.grad is not None and th.count_nonzero(p.grad[0]) == 0 and th.count_nonzero(p.grad[1]) > 0
 
 
 def test_ensemble_init_matches_reference_init() -> None:

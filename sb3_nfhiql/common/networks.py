@@ -65,10 +65,13 @@ def mlp(
 
 
 class EnsembleMLP(nn.Module):
-    """``n`` independent MLPs with stacked weights, evaluated with one batched matmul per layer.
+    """``n`` independent MLPs with stacked weights (one parameter per layer, ``[n, fan_in, fan_out]``).
 
-    The two value heads of IVL see the same inputs: stacking them turns 2 small matmuls per layer into one
-    ``baddbmm``, which runs faster on CPU and launches fewer kernels on GPU.
+    The members of IVL's two value heads see the same input, so their first layer is one matmul of the shared
+    input against the members' weights side by side. After it, each member runs its own ``addmm`` and affine
+    ``layer_norm`` on its slice of the stack. This is torch's fastest path for every op, 8-15% faster on the CPU
+    than one ``baddbmm`` per layer, which needed a LayerNorm without affine and a broadcast ``addcmul`` after it
+    (benchmarks/RESULTS.md).
 
     :param n: ensemble members
     :param in_dim: input features
@@ -98,19 +101,25 @@ class EnsembleMLP(nn.Module):
         """:param x: ``[B, in_dim]`` (shared by all members) or ``[n, B, in_dim]``
         :return: ``[n, B, out_dim]``"""
         last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            if x.dim() == 2:
-                # A shared input meets all members in one wider matmul: [B, in] @ [in, n * out].
-                fan_in, fan_out = w.shape[1], w.shape[2]
-                wide = w.permute(1, 0, 2).reshape(fan_in, self.n * fan_out)
-                x = (x @ wide).view(-1, self.n, fan_out).transpose(0, 1) + b
-            else:
-                x = th.baddbmm(b, x, w)
+        if x.dim() == 2:
+            # A shared input meets all members in one wider matmul: [B, in] @ [in, n * out].
+            w, b = self.weights[0], self.biases[0]
+            fan_in, fan_out = w.shape[1], w.shape[2]
+            wide = th.addmm(b.view(1, -1), x, w.permute(1, 0, 2).reshape(fan_in, self.n * fan_out))
+            hs = list(wide.split(fan_out, dim=1))
+        else:
+            hs = [th.addmm(self.biases[0][m], x[m], self.weights[0][m]) for m in range(self.n)]
+        for i in range(len(self.weights)):
+            if i > 0:
+                hs = [th.addmm(self.biases[i][m], h, self.weights[i][m]) for m, h in enumerate(hs)]
             if i < last:
-                x = F.gelu(x)
+                hs = [F.gelu(h) for h in hs]
                 if self.layer_norm:
-                    x = th.addcmul(self.ln_biases[i], F.layer_norm(x, x.shape[-1:]), self.ln_weights[i])
-        return x
+                    hs = [
+                        F.layer_norm(h, h.shape[-1:], self.ln_weights[i][m, 0], self.ln_biases[i][m, 0])
+                        for m, h in enumerate(hs)
+                    ]
+        return th.stack(hs)
 
 
 class GoalRep(nn.Module):

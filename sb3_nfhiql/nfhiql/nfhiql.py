@@ -51,6 +51,8 @@ class NFHIQL(OfflineGoalAlgorithm):
         ``COMPILE_MIN_STEPS`` steps; falls back to eager mode with a warning if compilation fails)
     :param matmul_precision: float32 matmul precision while training: ``"medium"`` (bfloat16 inside on AMX CPUs
         and CUDA), ``"high"`` (TF32 on CUDA), ``"highest"``; None leaves torch's setting
+    :param keep_freed_memory: on Linux and the CPU, keep freed memory for reuse instead of page-faulting fresh
+        pages every step (process-wide; see :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
     :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
     :param policy_kwargs: network sizes, head settings, ``subgoal_update_interval``, ... (see :class:`NFHIQLPolicy`)
     :param tensorboard_log: TensorBoard folder
@@ -88,6 +90,7 @@ class NFHIQL(OfflineGoalAlgorithm):
         max_grad_norm: Optional[float] = None,
         compile_losses: Optional[bool] = None,
         matmul_precision: Optional[str] = None,
+        keep_freed_memory: bool = True,
         dataset_kwargs: Optional[dict[str, Any]] = None,
         policy_kwargs: Optional[dict[str, Any]] = None,
         tensorboard_log: Optional[str] = None,
@@ -123,6 +126,7 @@ class NFHIQL(OfflineGoalAlgorithm):
             max_grad_norm=max_grad_norm,
             compile_losses=compile_losses,
             matmul_precision=matmul_precision,
+            keep_freed_memory=keep_freed_memory,
             dataset_kwargs=dataset_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
