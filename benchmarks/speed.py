@@ -85,6 +85,21 @@ def calibration_ms(device: th.device, iters: int = 200) -> float:
         return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
 
 
+def paired(fn: Callable[[], Any], iters: int, device: th.device, calib_iters: int = 10) -> tuple[float, float]:
+    """Median ms of ``fn`` and of the calibration matmul, each call of ``fn`` right after ``calib_iters``
+    calibration matmuls. The machine's speed drifts within seconds (this CPU's matmul slows by up to a third
+    under sustained load), so a ratio holds only when both sides see the same seconds."""
+    a = th.randn(1024, 512, device=device)
+    b = th.randn(512, 512, device=device)
+    steps, calibs = [], []
+    fn()
+    for _ in range(iters):
+        with float32_matmul_precision("highest"):
+            calibs.append(statistics.median(timed(lambda: a @ b, calib_iters, 1, device)))
+        steps.append(timed(fn, 1, 0, device)[0])
+    return 1000 * statistics.median(steps), 1000 * statistics.median(calibs)
+
+
 def build_model(algo: str, size_name: str, device: th.device, precision: str = "highest") -> Any:
     size = SIZES[size_name]
     ds = synthetic_dataset(size["obs_dim"], size["act_dim"])
@@ -100,8 +115,9 @@ def interleaved(
     algos: list[str], size_name: str, precisions: list[str], compiled: list[bool], repeats: int, steps: int,
     device: th.device,
 ) -> list[dict[str, Any]]:
-    """Step cost of several configurations measured turn by turn, ``repeats`` rounds, each round against a fresh
-    calibration: on a shared machine the load drifts over minutes, and only ratios taken side by side hold."""
+    """Step cost of several configurations measured turn by turn, ``repeats`` rounds, each step next to its own
+    calibration (:func:`paired`): on a shared machine the load drifts over minutes, and only ratios taken side by
+    side hold."""
     models = {}
     for algo in algos:
         for precision in precisions:
@@ -116,12 +132,11 @@ def interleaved(
     times: dict[tuple[str, str, bool], list[float]] = {k: [] for k in models}
     calibs = []
     for _ in range(repeats):
-        calib = calibration_ms(device, iters=100)
-        calibs.append(calib)
         for key, model in models.items():
-            ms = 1000 * statistics.median(timed(model.train_step, steps, 2, device))
-            times[key].append(ms)
-            ratios[key].append(ms / calib)
+            step_ms, calib_ms = paired(model.train_step, steps, device)
+            times[key].append(step_ms)
+            calibs.append(calib_ms)
+            ratios[key].append(step_ms / calib_ms)
     return [
         {"algo": a, "size": size_name, "matmul_precision": p, "compiled": c, "repeats": repeats, "steps": steps,
          "ms_per_step": statistics.median(times[(a, p, c)]), "calib_matmuls_per_step": statistics.median(ratios[(a, p, c)]),
@@ -197,7 +212,8 @@ def main() -> None:
     device = th.device(args.device)
     if args.interleave:
         th.set_num_threads(args.threads[0])
-        rows = interleaved(args.algos, args.sizes[0], args.precisions, [False, True], args.interleave, args.steps, device)
+        compiled = [False, True] if args.compile else [False]
+        rows = interleaved(args.algos, args.sizes[0], args.precisions, compiled, args.interleave, args.steps, device)
         print("| algo | size | matmul precision | compiled | ms/step | calib matmuls (median, min-max over rounds) |")
         print("|---|---|---|---|---|---|")
         for r in rows:

@@ -33,7 +33,8 @@ except ImportError:  # pragma: no cover - exercised on boards without SciPy
         return (0.5 * (1.0 + s * (1.0 - poly * np.exp(-a * a)))).astype(x.dtype, copy=False)
 
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: LU mixing stores M[P]; 1 stored M and P^-1 apart
+READABLE_VERSIONS = (1, 2)
 
 
 # ---- export (needs torch) ----------------------------------------------------------------------------------
@@ -94,10 +95,11 @@ def _head_spec(head: Any, prefix: str, arrays: dict[str, np.ndarray], copy: bool
         elif isinstance(t, LULinear):
             with th.no_grad():
                 lower, upper = t.factors()
-                # forward: x solves x (L U)^T = u[P^-1]; one matrix product at run time. A derived array, always a
-            # copy: NumpyPolicy.from_policy is rebuilt when the weights may have changed.
-                arrays[name + ".m"] = th.linalg.inv((lower @ upper).T.double()).float().cpu().numpy()
-            arrays[name + ".order"] = _array(t.inverse_order, copy)
+                # forward: x solves x (L U)^T = u[P^-1], i.e. x = u[:, P^-1] @ M with M = ((L U)^T)^-1, and
+                # u[:, P^-1] @ M = u @ M[P]: one matrix product at run time. A derived array, always a copy:
+                # NumpyPolicy.from_policy checks the versions of the tensors it came from.
+                m = th.linalg.inv((lower @ upper).T.double())[t.order].float()
+            arrays[name + ".m"] = m.cpu().numpy()
             transforms.append({"type": "lu", "name": name})
         elif isinstance(t, TanhSquash):
             transforms.append({"type": "tanh"})
@@ -162,20 +164,31 @@ class NumpyPolicy:
         with np.load(path) as data:
             arrays = {k: data[k] for k in data.files}
         spec = json.loads(arrays.pop("__spec__").tobytes().decode())
-        if spec.get("version") != FORMAT_VERSION:
-            raise ValueError(f"{path}: expected format version {FORMAT_VERSION}, found {spec.get('version')}")
+        if spec.get("version") not in READABLE_VERSIONS:
+            raise ValueError(f"{path}: expected format version {FORMAT_VERSION} (or 1), found {spec.get('version')}")
         self._setup(spec, arrays)
 
     @classmethod
     def from_policy(cls, model: Any) -> "NumpyPolicy":
         """The NumPy policy of a model in memory, on views of its CPU weights (no file, no copy): what the
         package's policies run for ``predict(..., deterministic=True)`` on the CPU."""
+        from sb3_nfhiql.common.flows import LULinear
+
         self = cls.__new__(cls)
         self._setup(*policy_spec(model, copy=False))
+        policy = getattr(model, "policy", model)
+        # The views follow in-place updates; the derived arrays (LU inverses) are redone when their tensors change.
+        self._sources = [(t, t._version) for m in policy.modules() if isinstance(m, LULinear) for t in m.parameters()]
         return self
+
+    def stale(self) -> bool:
+        """Whether a tensor a derived array was computed from has changed in place since (always False for a
+        policy loaded from a file)."""
+        return any(t._version != version for t, version in self._sources)
 
     def _setup(self, spec: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
         self.spec, self.arrays = spec, arrays
+        self._sources: list[tuple[Any, int]] = []
         #: entries of the largest weight matrix: ``rows * largest_layer`` sizes the biggest product of a call
         self.largest_layer = max((a.size for k, a in arrays.items() if k.endswith(".w") and a.ndim == 2), default=0)
         self.obs_dim, self.goal_dim = self.spec["obs_dim"], self.spec["goal_dim"]
@@ -207,9 +220,16 @@ class NumpyPolicy:
             if t["type"] == "coupling":
                 steps.append(("coupling", t["split"], t["bound"], self._layers(t["net"])))
             elif t["type"] == "permutation":
-                steps.append(("permutation", self.arrays[t["name"] + ".order"]))
+                order = self.arrays[t["name"] + ".order"]
+                if np.array_equal(order, np.arange(len(order))[::-1]):
+                    steps.append(("reverse",))  # a view: no gather
+                else:
+                    steps.append(("permutation", order))
             elif t["type"] == "lu":
-                steps.append(("lu", self.arrays[t["name"] + ".order"], self.arrays[t["name"] + ".m"]))
+                m = self.arrays[t["name"] + ".m"]
+                if t["name"] + ".order" in self.arrays:  # format 1: x = u[:, P^-1] @ M = u @ M[P]
+                    m = m[np.argsort(self.arrays[t["name"] + ".order"])]
+                steps.append(("lu", m))
             else:
                 steps.append(("tanh",))
         return ("flow", head["dim"], self._layers(head["encoder"]), steps)
@@ -254,10 +274,12 @@ class NumpyPolicy:
                 np.exp(log_scale, out=log_scale)
                 rest *= log_scale  # x is this loop's own array (zeros, or a permuted copy): no concatenation
                 rest += shift
+            elif step[0] == "reverse":
+                x = x[:, ::-1]  # the couplings after it update this view in place, i.e. the array they own
             elif step[0] == "permutation":
                 x = x[:, step[1]]
             elif step[0] == "lu":
-                x = x[:, step[1]] @ step[2]
+                x = x @ step[1]
             else:
                 x = np.tanh(x)
         return x

@@ -134,6 +134,44 @@ def test_numpy_predict_follows_loaded_and_edited_weights(small_point_dataset, tm
     np.testing.assert_allclose(clone.predict(obs, deterministic=True)[0], loaded, atol=1e-6)
     (expected, _), (halved, _) = _predict_both(model, obs)
     np.testing.assert_allclose(halved, expected, atol=2e-5, rtol=1e-4)
+    # An in-place edit with no change of mode (a hand-written optimiser loop): views follow it, and the LU
+    # inverses, computed from the factors, are redone because the factors' versions moved.
+    from sb3_nfhiql.common.flows import LULinear
+
+    with th.no_grad():
+        for m in model.policy.modules():
+            if isinstance(m, LULinear):
+                m.lower.add_(0.2)
+                m.log_diag.add_(0.3)
+    (expected, _), (edited, _) = _predict_both(model, obs)
+    assert not np.allclose(edited, halved)
+    np.testing.assert_allclose(edited, expected, atol=2e-5, rtol=1e-4)
+
+
+def test_reads_format_1_files(small_point_dataset, tmp_path) -> None:
+    """0.2.0 wrote LU mixing as ``M`` and ``P^-1`` apart; such files still give the same actions."""
+    import json
+
+    from sb3_nfhiql.common.flows import LULinear
+
+    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-lu-encoder-squash"][1]))
+    path = export_numpy(model, tmp_path / "v2.npz")
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    spec = json.loads(arrays.pop("__spec__").tobytes().decode())
+    lus = [(f"high.t{k}", t) for k, t in enumerate(model.policy.high_actor.transforms) if isinstance(t, LULinear)]
+    assert lus
+    for name, t in lus:
+        inverse_order = t.inverse_order.numpy()
+        arrays[name + ".m"] = arrays[name + ".m"][inverse_order]  # M[P] -> M
+        arrays[name + ".order"] = inverse_order
+    spec["version"] = 1
+    arrays["__spec__"] = np.frombuffer(json.dumps(spec).encode(), dtype=np.uint8)
+    np.savez(tmp_path / "v1.npz", **arrays)
+    obs = goal_obs(small_point_dataset, np.arange(3), np.arange(50, 53))
+    np.testing.assert_allclose(
+        NumpyPolicy(tmp_path / "v1.npz").predict(obs)[0], NumpyPolicy(path).predict(obs)[0], atol=1e-6
+    )
 
 
 def test_large_batches_stay_with_torch(small_point_dataset) -> None:

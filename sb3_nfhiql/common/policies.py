@@ -164,26 +164,34 @@ class GoalConditionedPolicy(BasePolicy):
     def _numpy_policy(self, deterministic: bool, rows: int = 1) -> Optional["NumpyPolicy"]:
         """The cached NumPy policy on views of the weights, or None where PyTorch must predict (stochastic
         actions, another device, a head or layer the NumPy pass does not have, batches too large for it)."""
-        if not (deterministic and self.numpy_predict and self.device.type == "cpu"):
+        if not (deterministic and self.numpy_predict):
             return None
+        # Cached per device: moving the policy drops it (_apply), so the device is checked once, at build (SB3's
+        # self.device walks the parameters, which costs as much as a quarter of the action).
         engine = self.__dict__.get("_numpy_engine")
-        if engine is None:
-            from sb3_nfhiql.deploy import NumpyPolicy
-
-            try:
-                if any(head.deterministic_strategy != "zero" for head in self.flow_heads()):
-                    raise ValueError("only the 'zero' deterministic strategy has a NumPy pass")
-                engine = NumpyPolicy.from_policy(self)
-            except ValueError:
-                engine = False
+        if engine is None or (engine and engine.stale()):
+            engine = self._build_numpy_policy()
             self.__dict__["_numpy_engine"] = engine
         if not engine or rows * engine.largest_layer > NUMPY_PREDICT_MAX_WORK:
             return None
         return engine
 
+    def _build_numpy_policy(self) -> Union["NumpyPolicy", bool]:
+        if self.device.type != "cpu":
+            return False
+        from sb3_nfhiql.deploy import NumpyPolicy
+
+        try:
+            if any(head.deterministic_strategy != "zero" for head in self.flow_heads()):
+                raise ValueError("only the 'zero' deterministic strategy has a NumPy pass")
+            return NumpyPolicy.from_policy(self)
+        except ValueError:
+            return False
+
     def _drop_numpy_policy(self) -> None:
-        # Views follow in-place updates, but derived arrays (LU products) and replaced tensors do not: rebuilt on
-        # the next call after anything that may change the weights (training mode, loading, moving, casting).
+        # Views follow in-place updates, and derived arrays (LU products, merged layers) are rebuilt when their
+        # tensors' versions change; replaced tensors are not seen: rebuilt on the next call after anything that
+        # may replace or move them (training mode, loading, moving, casting).
         self.__dict__["_numpy_engine"] = None
 
     def train(self, mode: bool = True) -> "GoalConditionedPolicy":
