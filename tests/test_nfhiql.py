@@ -217,6 +217,21 @@ def test_compiled_losses_match_eager(small_point_dataset) -> None:
         th.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=name)
 
 
+def test_compile_by_default_only_where_it_pays(small_point_dataset) -> None:
+    from sb3_nfhiql.common.offline_algorithm import COMPILE_MAX_CPU_ACTIVATION, COMPILE_MIN_STEPS
+
+    small = small_model(small_point_dataset)  # batch 64, 64-wide layers: per-op overhead dominates
+    assert small._compile_pays(COMPILE_MIN_STEPS) and not small._compile_pays(COMPILE_MIN_STEPS - 1)
+    wide = small_model(small_point_dataset, policy_kwargs=dict(value_hidden=(512,)))
+    wide.batch_size = 1024  # OGBench's sizes: inductor's CPU kernels lose to eager PyTorch there
+    assert 1024 * 512 > COMPILE_MAX_CPU_ACTIVATION and not wide._compile_pays(10**6)
+    wide._maybe_compile(10**6)
+    assert wide._loss_fn is None
+    forced = small_model(small_point_dataset, compile_losses=True, policy_kwargs=dict(value_hidden=(512,)))
+    forced._maybe_compile(1)
+    assert forced._loss_fn is not None
+
+
 def test_get_and_set_parameters(small_point_dataset) -> None:
     trained = small_model(small_point_dataset).learn(20)
     fresh = small_model(small_point_dataset, seed=3)

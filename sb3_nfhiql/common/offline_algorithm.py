@@ -36,9 +36,13 @@ from sb3_nfhiql.version import __version__
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
 
-# A learn() call this long compiles the losses by default: compilation costs ~40 s on a 2-core CPU and saves
-# 16-30% of each step (benchmarks/RESULTS.md).
+# A learn() call this long compiles the losses by default, where compiling pays: compilation costs ~40 s on a
+# 2-core CPU. On the CPU it pays only for small layers, where per-operator overhead dominates (NF-HIQL at the
+# CPU sizes, 256 x 256 activations: 9% faster); at OGBench's sizes (1024 x 512) inductor's fused kernels run
+# slower than eager PyTorch's (14-28% slower steps, benchmarks/RESULTS.md).
 COMPILE_MIN_STEPS = 20_000
+# batch_size x the widest layer, in elements, up to which the CPU compiles by default.
+COMPILE_MAX_CPU_ACTIVATION = 2**17
 
 # torch.set_float32_matmul_precision's levels. "medium" lets float32 matmuls run in bfloat16 inside (AMX or
 # AVX512-BF16 CPUs, CUDA), "high" in TF32 (CUDA): weights and activations stay float32, as with TF32 on a GPU.
@@ -142,7 +146,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     :param policy_kwargs: extra arguments of the policy
     :param max_grad_norm: clip the global gradient norm (None: no clipping)
     :param compile_losses: ``torch.compile`` :meth:`compute_losses` (None: for ``learn`` calls of at least
-        ``COMPILE_MIN_STEPS`` steps, where the ~40 s compilation pays off; eager fallback if compilation fails)
+        ``COMPILE_MIN_STEPS`` steps, on CUDA, and on the CPU where ``batch_size`` times the widest layer is at
+        most ``COMPILE_MAX_CPU_ACTIVATION``, the cases where the ~40 s compilation pays; eager fallback if
+        compilation fails)
     :param matmul_precision: float32 matmul precision while training (``torch.set_float32_matmul_precision``):
         ``"medium"`` computes matmuls in bfloat16 on CPUs with AMX/AVX512-BF16 and on CUDA, ``"high"`` in TF32
         on CUDA, ``"highest"`` in float32; None leaves torch's setting. Set for each gradient step only.
@@ -324,8 +330,17 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             polyak_update(list(online.parameters()), list(target.parameters()), self.tau)
         return info
 
+    def _compile_pays(self, steps: int) -> bool:
+        """The default of ``compile_losses``: long runs, on CUDA or with small layers on the CPU."""
+        if steps < COMPILE_MIN_STEPS:
+            return False
+        if self.device.type != "cpu":
+            return True
+        widest = max((max(p.shape[-2:]) for p in self.policy.parameters() if p.dim() >= 2), default=0)
+        return self.batch_size * widest <= COMPILE_MAX_CPU_ACTIVATION
+
     def _maybe_compile(self, steps: int) -> None:
-        wanted = self.compile_losses if self.compile_losses is not None else steps >= COMPILE_MIN_STEPS
+        wanted = self.compile_losses if self.compile_losses is not None else self._compile_pays(steps)
         if wanted and self._loss_fn is None:
             self._loss_fn = th.compile(self.compute_losses)
         elif not wanted:
@@ -494,5 +509,6 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                 f"{written_by} whose parameters do not match ({str(e).splitlines()[0]}). The layer order and "
                 "initialisation changed in 0.2.0 (CHANGELOG.md): retrain, or load it with the version that wrote it."
             ) from e
+        model.package_version = __version__  # its networks loaded into this version's: a re-save is this version's
         model._restore_rng()  # when the dataset came in through kwargs, the sampler exists already
         return model
