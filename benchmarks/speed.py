@@ -1,5 +1,5 @@
 """Speed of every algorithm: ms per gradient step (bare update and through ``learn``), the same in calibration
-matmuls measured in the same process, GFLOP/s, ``predict`` latency and sampler cost. ``predict`` is the public
+matmuls timed beside each step, GFLOP/s, ``predict`` latency and sampler cost. ``predict`` is the public
 call (deterministic, so on the CPU the NumPy pass on the live weights); "torch pass" is the same call with
 ``policy.numpy_predict = False``; "exported" is :class:`sb3_nfhiql.deploy.NumpyPolicy` loaded from a file.
 
@@ -7,10 +7,10 @@ call (deterministic, so on the CPU the NumPy pass on the live weights); "torch p
     python benchmarks/speed.py --algos nfhiql hiql --threads 1 2 --steps 50
     python benchmarks/speed.py --device cuda
     python benchmarks/speed.py --matmul-precision medium   # bfloat16 matmuls inside (AMX CPUs, CUDA)
-    python benchmarks/speed.py --algos hiql nfhiql --sizes default --interleave 5 --steps 20   # A/B, turn by turn
+    python benchmarks/speed.py --algos hiql nfhiql --sizes default --interleave 5 --steps 20 --compile   # A/B, turn by turn
 
-Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32)
-measured in the same process is the figure to compare. The calibration always runs at full float32 precision,
+Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32),
+timed right before each step (``paired``), is the figure to compare. The calibration always runs at full float32 precision,
 whatever ``--matmul-precision`` the models train at.
 """
 
@@ -78,13 +78,6 @@ def timed(fn: Callable[[], Any], iters: int, warmup: int, device: th.device) -> 
     return times
 
 
-def calibration_ms(device: th.device, iters: int = 200) -> float:
-    a = th.randn(1024, 512, device=device)
-    b = th.randn(512, 512, device=device)
-    with float32_matmul_precision("highest"):
-        return 1000 * statistics.median(timed(lambda: a @ b, iters, 20, device))
-
-
 def paired(fn: Callable[[], Any], iters: int, device: th.device, calib_iters: int = 10) -> tuple[float, float]:
     """Median ms of ``fn`` and of the calibration matmul, each call of ``fn`` right after ``calib_iters``
     calibration matmuls. The machine's speed drifts within seconds (this CPU's matmul slows by up to a third
@@ -147,7 +140,7 @@ def interleaved(
 
 
 def measure(
-    algo: str, size_name: str, steps: int, device: th.device, calib: float, compile_losses: bool, precision: str = "highest"
+    algo: str, size_name: str, steps: int, device: th.device, compile_losses: bool, precision: str = "highest"
 ) -> dict[str, Any]:
     size = SIZES[size_name]
     model = build_model(algo, size_name, device, precision)
@@ -161,7 +154,8 @@ def measure(
         t = time.perf_counter()
         model.train_step()
         compile_s = time.perf_counter() - t
-    step = 1000 * statistics.median(timed(model.train_step, steps, 10, device))
+    timed(model.train_step, 0, 10, device)  # warm-up
+    step, calib = paired(model.train_step, steps, device)
     # The public path: learn() with its callbacks and logging, per step.
     model.compile_losses = compile_losses
     model.learn(10, log_interval=10_000)
@@ -185,7 +179,7 @@ def measure(
     return {
         "algo": algo, "size": size_name, "compiled": compile_losses, "compile_seconds": compile_s, "matmul_precision": precision,
         "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
-        "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
+        "calib_ms": calib, "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
         "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64, "numpy_predict_1_ms": numpy_1,
         "torch_predict_1_ms": torch_1, "torch_predict_64_ms": torch_64,
     }
@@ -229,13 +223,12 @@ def main() -> None:
         th.set_num_threads(threads)
         for size in args.sizes:
             for algo in args.algos:
-                calib = calibration_ms(device)
-                row = measure(algo, size, args.steps, device, calib, args.compile, args.matmul_precision)
-                row.update(threads=threads, calib_ms=calib, device=str(device))
+                row = measure(algo, size, args.steps, device, args.compile, args.matmul_precision)
+                row.update(threads=threads, device=str(device))
                 rows.append(row)
                 print(
                     f"{algo:8s} {size:7s} {args.matmul_precision} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
-                    f" = {row['calib_matmuls_per_step']:6.1f} calib ({calib:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
+                    f" = {row['calib_matmuls_per_step']:6.1f} calib ({row['calib_ms']:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
                     f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms (torch pass"
                     f" {row['torch_predict_1_ms']:.2f}/{row['torch_predict_64_ms']:.2f}, exported 1: {row['numpy_predict_1_ms']:.2f}),"
                     f" sampler {row['sampler_ms']:.3f} ms",

@@ -43,3 +43,27 @@ def test_gpu_check_runs_its_code_path_on_cpu(tmp_path) -> None:
     assert {"value_loss", "high_actor_loss", "low_actor_loss"} <= set(result["correctness"])
     (timing,) = result["timings"]
     assert timing["precision"] == "highest" and timing["ms_per_step"] > 0
+
+
+def test_speed_table_and_interleaved_rows(tmp_path) -> None:
+    """benchmarks/speed.py end to end at the smallest setting: every column, and the turn-by-turn A/B."""
+    import speed
+
+    argv = sys.argv
+    try:
+        sys.argv = ["speed.py", "--algos", "gcbc", "--sizes", "cpu", "--steps", "2", "--out", str(tmp_path / "t.json")]
+        speed.main()
+        sys.argv = ["speed.py", "--algos", "gcbc", "--sizes", "cpu", "--steps", "2", "--interleave", "2",
+                    "--precisions", "highest", "medium", "--out", str(tmp_path / "i.json")]
+        speed.main()
+    finally:
+        sys.argv = argv
+    (row,) = json.loads((tmp_path / "t.json").read_text())["rows"]
+    for key in ("ms_per_step", "ms_per_step_learn", "calib_ms", "predict_1_ms", "predict_64_ms", "torch_predict_1_ms",
+                "numpy_predict_1_ms", "sampler_ms"):
+        assert row[key] > 0, key
+    assert row["calib_matmuls_per_step"] == row["ms_per_step"] / row["calib_ms"]
+    assert row["gflop_per_step"] > 0
+    rows = json.loads((tmp_path / "i.json").read_text())["rows"]
+    assert [(r["matmul_precision"], r["compiled"]) for r in rows] == [("highest", False), ("medium", False)]
+    assert all(r["calib_matmuls_min"] <= r["calib_matmuls_per_step"] <= r["calib_matmuls_max"] for r in rows)
