@@ -8,6 +8,7 @@ call (deterministic, so on the CPU the NumPy pass on the live weights); "torch p
     python benchmarks/speed.py --device cuda
     python benchmarks/speed.py --matmul-precision medium   # bfloat16 matmuls inside (AMX CPUs, CUDA)
     python benchmarks/speed.py --algos hiql nfhiql --sizes default --interleave 5 --steps 20 --compile   # A/B, turn by turn
+    python benchmarks/speed.py --algos nfhiql hiql --sizes default --predict-rounds 15   # predict latency only
 
 Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32),
 timed right before each step (``paired``), is the figure to compare. The calibration always runs at full float32 precision,
@@ -185,6 +186,38 @@ def measure(
     }
 
 
+def predict_rounds(algos: list[str], size_name: str, rounds: int, calls: int = 200) -> list[dict[str, Any]]:
+    """``model.predict`` on one observation (the NumPy pass, PyTorch's pass, the exported file), turn by turn:
+    ``rounds`` rounds of ``calls`` calls each; the median of the round medians and their range."""
+    cpu = th.device("cpu")
+    rows = []
+    for algo in algos:
+        model = build_model(algo, size_name, cpu)
+        ds = model.dataset
+        one = {"observation": ds.observations[0], "desired_goal": ds.observations[100]}
+        with tempfile.TemporaryDirectory() as tmp:
+            exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
+        policy = model.policy
+
+        def torch_pass() -> Any:
+            policy.numpy_predict = False
+            try:
+                return model.predict(one, deterministic=True)
+            finally:
+                policy.numpy_predict = True
+
+        paths = {"predict": lambda: model.predict(one, deterministic=True), "torch pass": torch_pass,
+                 "exported": lambda: exported.predict(one)}
+        medians: dict[str, list[float]] = {k: [] for k in paths}
+        for _ in range(rounds):
+            for name, fn in paths.items():
+                medians[name].append(1000 * statistics.median(timed(fn, calls, 20, cpu)))
+        for name, values in medians.items():
+            rows.append({"algo": algo, "size": size_name, "path": name, "rounds": rounds, "calls": calls,
+                         "ms": statistics.median(values), "ms_min": min(values), "ms_max": max(values)})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["nfhiql", "hiql", "gciql", "nfgciql", "gcbc"])
@@ -202,8 +235,22 @@ def main() -> None:
                         "measured turn by turn in R rounds (the figure to compare on a shared machine)")
     parser.add_argument("--precisions", nargs="+", default=["highest", "medium"], choices=MATMUL_PRECISIONS,
                         help="with --interleave")
+    parser.add_argument("--predict-rounds", type=int, default=0, metavar="R",
+                        help="only predict on one observation (CPU), every path turn by turn in R rounds")
     args = parser.parse_args()
     device = th.device(args.device)
+    if args.predict_rounds:
+        th.set_num_threads(args.threads[0])
+        rows = predict_rounds(args.algos, args.sizes[0], args.predict_rounds)
+        print("| algo | size | path | ms per call (median of round medians, min-max) |")
+        print("|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['algo']} | {r['size']} | {r['path']} | {r['ms']:.3f} ({r['ms_min']:.3f}-{r['ms_max']:.3f}) |")
+        out = pathlib.Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "torch": th.__version__,
+                                   "threads": args.threads[0], "rows": rows}, indent=2))
+        return
     if args.interleave:
         th.set_num_threads(args.threads[0])
         compiled = [False, True] if args.compile else [False]
