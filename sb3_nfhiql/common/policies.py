@@ -167,7 +167,7 @@ class GoalConditionedPolicy(BasePolicy):
         if not (deterministic and self.numpy_predict):
             return None
         # Cached per device: moving the policy drops it (_apply), so the device is checked once, at build (SB3's
-        # self.device walks the parameters, which costs as much as a quarter of the action).
+        # self.device walks the parameters: ~40 us, an eighth of the action).
         engine = self.__dict__.get("_numpy_engine")
         if engine is None or (engine and engine.stale()):
             engine = self._build_numpy_policy()
@@ -189,8 +189,8 @@ class GoalConditionedPolicy(BasePolicy):
             return False
 
     def _drop_numpy_policy(self) -> None:
-        # Views follow in-place updates, and derived arrays (LU products, merged layers) are rebuilt when their
-        # tensors' versions change; replaced tensors are not seen: rebuilt on the next call after anything that
+        # Views follow in-place updates, and derived arrays (LU products) are rebuilt when their tensors'
+        # versions change; replaced tensors are not seen: rebuilt on the next call after anything that
         # may replace or move them (training mode, loading, moving, casting).
         self.__dict__["_numpy_engine"] = None
 

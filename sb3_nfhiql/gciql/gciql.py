@@ -48,14 +48,9 @@ class GCIQL(OfflineGoalAlgorithm):
     :param actor_p_randomgoal: share of actor goals from the whole dataset
     :param actor_geom_sample: geometric (True) or uniform trajectory actor goals
     :param max_grad_norm: clip the global gradient norm (None: off)
-    :param compile_losses: ``torch.compile`` the loss computation (None: for ``learn`` calls of at least
-        ``COMPILE_MIN_STEPS`` steps where it pays, on CUDA and for small layers on the CPU; see
-        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`); falls back to eager mode with a
-        warning if compilation fails
-    :param matmul_precision: float32 matmul precision while training: ``"medium"`` (bfloat16 inside on AMX CPUs
-        and CUDA), ``"high"`` (TF32 on CUDA), ``"highest"``; None leaves torch's setting
-    :param keep_freed_memory: on Linux and the CPU, keep freed memory for reuse instead of page-faulting fresh
-        pages every step (process-wide; see :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
+    :param compile_losses: ``torch.compile`` the losses (None: where it pays; see :class:`OfflineGoalAlgorithm`)
+    :param matmul_precision: float32 matmul precision of the gradient steps (``"medium"``: bfloat16 inside)
+    :param keep_freed_memory: reuse freed memory rather than page-fault every step (Linux, CPU; process-wide)
     :param dataset_kwargs: arguments of ``load_dataset`` for a dataset given by path or name
     :param policy_kwargs: network sizes, ``actor_head``, ``actor_kwargs``, ... (see :class:`GCIQLPolicy`)
     :param tensorboard_log: TensorBoard folder
