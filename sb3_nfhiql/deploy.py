@@ -272,7 +272,7 @@ class NumpyPolicy:
                     np.tanh(log_scale, out=log_scale)
                     log_scale *= bound
                 np.exp(log_scale, out=log_scale)
-                rest *= log_scale  # x is this loop's own array (zeros, a permuted copy or a view of one): no concatenation
+                rest *= log_scale  # x is this loop's own array (zeros, a permuted copy, or a view): no concatenation
                 rest += shift
             elif step[0] == "reverse":
                 x = x[:, ::-1]  # the couplings after it update this view in place, i.e. the array they own
