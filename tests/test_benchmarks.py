@@ -72,3 +72,17 @@ def test_speed_table_and_interleaved_rows(tmp_path) -> None:
     rows = json.loads((tmp_path / "p.json").read_text())["rows"]
     assert [r["path"] for r in rows] == ["predict", "torch pass", "exported"]
     assert all(0 < r["ms_min"] <= r["ms"] <= r["ms_max"] for r in rows)
+
+
+def test_ops_experiments_run(capsys) -> None:
+    """benchmarks/ops.py, the operator timings behind RESULTS.md, runs its cheap experiments end to end."""
+    import ops
+
+    argv = sys.argv
+    sys.argv = ["ops.py", "--only", "layer_norm", "faults", "numpy", "--threads", "1"]
+    try:
+        ops.main()
+    finally:
+        sys.argv = argv
+    out = capsys.readouterr().out
+    assert "layer_norm 2x4096x512: no affine" in out and "minor faults" in out and "exact GELU" in out

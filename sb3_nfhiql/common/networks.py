@@ -69,7 +69,7 @@ class EnsembleMLP(nn.Module):
 
     The members of IVL's two value heads see the same input, so their first layer is one matmul of the shared
     input against the members' weights side by side. After it, each member runs its own ``addmm`` and affine
-    ``layer_norm`` on its slice of the stack. This is torch's fastest path for every op, 9-12% faster on the CPU
+    ``layer_norm`` on its slice of the stack. This is torch's fastest path for every op, 9-17% faster on the CPU
     than one ``baddbmm`` per layer, which needed a LayerNorm without affine and a broadcast ``addcmul`` after it
     (benchmarks/RESULTS.md).
 
