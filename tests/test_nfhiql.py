@@ -108,8 +108,10 @@ def test_callbacks_inside_learn_without_env(small_point_dataset, tmp_path) -> No
     assert np.load(tmp_path / "evaluations.npz")["timesteps"].tolist() == [10, 20, 30]
 
 
-def test_value_ranks_states_by_temporal_distance() -> None:
-    """SPEC section 4: the value must really learn (the paper authors' code trains a constant V)."""
+@pytest.mark.parametrize("matmul_precision", [None, "medium"])
+def test_value_ranks_states_by_temporal_distance(matmul_precision) -> None:
+    """SPEC section 4: the value must really learn (the paper authors' code trains a constant V), also with
+    bfloat16 matmuls (on CPUs without them, "medium" runs in float32)."""
     th.manual_seed(0)
     ds = point_dataset(num_episodes=40, length=101, seed=1)
     model = NFHIQL(
@@ -117,6 +119,7 @@ def test_value_ranks_states_by_temporal_distance() -> None:
         batch_size=256,
         subgoal_steps=10,
         discount=0.95,
+        matmul_precision=matmul_precision,
         seed=0,
         policy_kwargs=dict(value_hidden=(128, 128), **{k: v for k, v in SMALL.items() if k != "value_hidden"}),
     )
