@@ -10,6 +10,7 @@ Each experiment prints median ms (or us) of a few variants, timed in the same pr
 - ``ensemble``: the value ensemble as 0.3.0 runs it against 0.2.0's ``baddbmm`` form;
 - ``chunks``: ``goal_rep``-sized no-gradient pass in one go against chunks of rows;
 - ``fused``: oneDNN's fused linear + bias + GELU (a private operator, where it exists) against eager;
+- ``inductor``: GELU then affine LayerNorm, eager against one ``torch.compile`` kernel (compiles for ~10 s);
 - ``numpy``: the NumPy calls of one action at one row.
 """
 
@@ -126,6 +127,20 @@ def fused() -> None:
     show("linear + bias + GELU, 6144x512x512", results)
 
 
+def inductor() -> None:
+    def gelu_layer_norm(x: th.Tensor, w: th.Tensor, b: th.Tensor) -> th.Tensor:
+        return F.layer_norm(F.gelu(x), x.shape[-1:], w, b)
+
+    compiled = th.compile(gelu_layer_norm, dynamic=False)
+    x, w, b = th.randn(4096, 512), th.randn(512), th.randn(512)
+    with th.no_grad():
+        compiled(x, w, b)
+        show("GELU + LayerNorm, 4096x512", {
+            "eager": median_ms(lambda: gelu_layer_norm(x, w, b), 30),
+            "torch.compile": median_ms(lambda: compiled(x, w, b), 30),
+        })
+
+
 def numpy_calls() -> None:
     from sb3_nfhiql.deploy import _normal_cdf
 
@@ -146,7 +161,7 @@ def numpy_calls() -> None:
 
 
 EXPERIMENTS = {"layer_norm": layer_norm, "faults": faults, "ensemble": ensemble, "chunks": chunks, "fused": fused,
-               "numpy": numpy_calls}
+               "inductor": inductor, "numpy": numpy_calls}
 
 
 def main() -> None:
