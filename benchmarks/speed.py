@@ -218,6 +218,13 @@ def predict_rounds(algos: list[str], size_name: str, rounds: int, calls: int = 2
     return rows
 
 
+def write_json(path: str, rows: list[dict[str, Any]], **extra: Any) -> None:
+    out = pathlib.Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"machine": platform.processor() or platform.machine(), "torch": th.__version__, **extra}
+    out.write_text(json.dumps({**meta, "rows": rows}, indent=2))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=["nfhiql", "hiql", "gciql", "nfgciql", "gcbc"])
@@ -246,10 +253,7 @@ def main() -> None:
         print("|---|---|---|---|")
         for r in rows:
             print(f"| {r['algo']} | {r['size']} | {r['path']} | {r['ms']:.3f} ({r['ms_min']:.3f}-{r['ms_max']:.3f}) |")
-        out = pathlib.Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "torch": th.__version__,
-                                   "threads": args.threads[0], "rows": rows}, indent=2))
+        write_json(args.out, rows, threads=args.threads[0])
         return
     if args.interleave:
         th.set_num_threads(args.threads[0])
@@ -260,10 +264,7 @@ def main() -> None:
         for r in rows:
             print(f"| {r['algo']} | {r['size']} | {r['matmul_precision']} | {'yes' if r['compiled'] else 'no'} | "
                   f"{r['ms_per_step']:.1f} | {r['calib_matmuls_per_step']:.1f} ({r['calib_matmuls_min']:.1f}-{r['calib_matmuls_max']:.1f}) |")
-        out = pathlib.Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "torch": th.__version__,
-                                   "threads": args.threads[0], "rows": rows}, indent=2))
+        write_json(args.out, rows, threads=args.threads[0])
         return
     rows = []
     for threads in args.threads:
@@ -291,9 +292,7 @@ def main() -> None:
             f"{r['predict_64_ms']:.2f} | {r['torch_predict_1_ms']:.2f} / {r['torch_predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | "
             f"{r['sampler_ms']:.3f} |"
         )
-    out = pathlib.Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "torch": th.__version__, "rows": rows}, indent=2))
+    write_json(args.out, rows)
 
 
 if __name__ == "__main__":
