@@ -11,7 +11,8 @@ Each experiment prints median ms (or us) of a few variants, timed in the same pr
 - ``chunks``: ``goal_rep``-sized no-gradient pass in one go against chunks of rows;
 - ``fused``: oneDNN's fused linear + bias + GELU (a private operator, where it exists) against eager;
 - ``inductor``: GELU then affine LayerNorm, eager against one ``torch.compile`` kernel (compiles for ~10 s);
-- ``numpy``: the NumPy calls of one action at one row.
+- ``numpy``: the NumPy calls of one action at one row;
+- ``actors``: HIQL's NumPy action at OGBench's sizes, each level alone (weights in L2) and both in turn.
 """
 
 from __future__ import annotations
@@ -160,8 +161,25 @@ def numpy_calls() -> None:
     }, unit="us")
 
 
+def actors() -> None:
+    from speed import build_model
+
+    from sb3_nfhiql.deploy import NumpyPolicy
+
+    policy = NumpyPolicy.from_policy(build_model("hiql", "default", th.device("cpu")))
+    rng = np.random.default_rng(0)
+    obs, goal = (rng.standard_normal((1, 29)).astype(np.float32) for _ in range(2))
+    subgoal = policy._propose(obs, goal)
+    one = {"observation": obs[0], "desired_goal": goal[0]}
+    show("HIQL NumPy action, default sizes", {
+        "high level alone": 1000 * median_ms(lambda: policy._propose(obs, goal), 1000, 100),
+        "low level alone": 1000 * median_ms(lambda: policy._act(obs, subgoal), 1000, 100),
+        "both (predict)": 1000 * median_ms(lambda: policy.predict(one), 1000, 100),
+    }, unit="us")
+
+
 EXPERIMENTS = {"layer_norm": layer_norm, "faults": faults, "ensemble": ensemble, "chunks": chunks, "fused": fused,
-               "inductor": inductor, "numpy": numpy_calls}
+               "inductor": inductor, "numpy": numpy_calls, "actors": actors}
 
 
 def main() -> None:

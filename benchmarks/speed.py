@@ -186,34 +186,47 @@ def measure(
     }
 
 
-def predict_rounds(algos: list[str], size_name: str, rounds: int, calls: int = 200) -> list[dict[str, Any]]:
+def predict_rounds(
+    algos: list[str], size_name: str, rounds: int, calls: int = 200, subgoal_update_interval: int = 1
+) -> list[dict[str, Any]]:
     """``model.predict`` on one observation (the NumPy pass, PyTorch's pass, the exported file), turn by turn:
-    ``rounds`` rounds of ``calls`` calls each; the median of the round medians and their range."""
+    ``rounds`` rounds of ``calls`` calls each; the median of the round medians and their range. Each path carries
+    its recurrent state from call to call, so with ``subgoal_update_interval`` k > 1 a hierarchical policy
+    re-plans once every k calls, as in an episode."""
     cpu = th.device("cpu")
     rows = []
     for algo in algos:
         model = build_model(algo, size_name, cpu)
+        if hasattr(model.policy, "subgoal_update_interval"):
+            model.policy.subgoal_update_interval = subgoal_update_interval
         ds = model.dataset
         one = {"observation": ds.observations[0], "desired_goal": ds.observations[100]}
         with tempfile.TemporaryDirectory() as tmp:
             exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
         policy = model.policy
+        states: dict[str, Any] = {}
 
-        def torch_pass() -> Any:
-            policy.numpy_predict = False
-            try:
-                return model.predict(one, deterministic=True)
-            finally:
-                policy.numpy_predict = True
+        def stepper(name: str, predict: Callable[..., Any], numpy_pass: bool = True) -> Callable[[], None]:
+            def step() -> None:
+                policy.numpy_predict = numpy_pass
+                try:
+                    states[name] = predict(one, states.get(name))[1]
+                finally:
+                    policy.numpy_predict = True
+            return step
 
-        paths = {"predict": lambda: model.predict(one, deterministic=True), "torch pass": torch_pass,
-                 "exported": lambda: exported.predict(one)}
+        paths = {
+            "predict": stepper("predict", lambda o, s: model.predict(o, s, deterministic=True)),
+            "torch pass": stepper("torch pass", lambda o, s: model.predict(o, s, deterministic=True), numpy_pass=False),
+            "exported": stepper("exported", lambda o, s: exported.predict(o, s)),
+        }
         medians: dict[str, list[float]] = {k: [] for k in paths}
         for _ in range(rounds):
             for name, fn in paths.items():
                 medians[name].append(1000 * statistics.median(timed(fn, calls, 20, cpu)))
         for name, values in medians.items():
             rows.append({"algo": algo, "size": size_name, "path": name, "rounds": rounds, "calls": calls,
+                         "subgoal_update_interval": subgoal_update_interval,
                          "ms": statistics.median(values), "ms_min": min(values), "ms_max": max(values)})
     return rows
 
@@ -244,15 +257,19 @@ def main() -> None:
                         help="with --interleave")
     parser.add_argument("--predict-rounds", type=int, default=0, metavar="R",
                         help="only predict on one observation (CPU), every path turn by turn in R rounds")
+    parser.add_argument("--subgoal-update-interval", type=int, default=1, metavar="K",
+                        help="with --predict-rounds: hierarchical policies re-plan every K calls")
     args = parser.parse_args()
     device = th.device(args.device)
     if args.predict_rounds:
         th.set_num_threads(args.threads[0])
-        rows = predict_rounds(args.algos, args.sizes[0], args.predict_rounds)
-        print("| algo | size | path | ms per call (median of round medians, min-max) |")
-        print("|---|---|---|---|")
+        rows = predict_rounds(args.algos, args.sizes[0], args.predict_rounds,
+                              subgoal_update_interval=args.subgoal_update_interval)
+        print("| algo | size | subgoal update interval | path | ms per call (median of round medians, min-max) |")
+        print("|---|---|---|---|---|")
         for r in rows:
-            print(f"| {r['algo']} | {r['size']} | {r['path']} | {r['ms']:.3f} ({r['ms_min']:.3f}-{r['ms_max']:.3f}) |")
+            print(f"| {r['algo']} | {r['size']} | {r['subgoal_update_interval']} | {r['path']} | {r['ms']:.3f} "
+                  f"({r['ms_min']:.3f}-{r['ms_max']:.3f}) |")
         write_json(args.out, rows, threads=args.threads[0])
         return
     if args.interleave:

@@ -56,7 +56,8 @@ def test_speed_table_and_interleaved_rows(tmp_path) -> None:
         sys.argv = ["speed.py", "--algos", "gcbc", "--sizes", "cpu", "--steps", "2", "--interleave", "2",
                     "--precisions", "highest", "medium", "--out", str(tmp_path / "i.json")]
         speed.main()
-        sys.argv = ["speed.py", "--algos", "gcbc", "--sizes", "cpu", "--predict-rounds", "2", "--out", str(tmp_path / "p.json")]
+        sys.argv = ["speed.py", "--algos", "gcbc", "hiql", "--sizes", "cpu", "--predict-rounds", "2",
+                    "--subgoal-update-interval", "3", "--out", str(tmp_path / "p.json")]
         speed.main()
     finally:
         sys.argv = argv
@@ -70,7 +71,8 @@ def test_speed_table_and_interleaved_rows(tmp_path) -> None:
     assert [(r["matmul_precision"], r["compiled"]) for r in rows] == [("highest", False), ("medium", False)]
     assert all(r["calib_matmuls_min"] <= r["calib_matmuls_per_step"] <= r["calib_matmuls_max"] for r in rows)
     rows = json.loads((tmp_path / "p.json").read_text())["rows"]
-    assert [r["path"] for r in rows] == ["predict", "torch pass", "exported"]
+    assert [r["path"] for r in rows] == ["predict", "torch pass", "exported"] * 2
+    assert all(r["subgoal_update_interval"] == 3 for r in rows)
     assert all(0 < r["ms_min"] <= r["ms"] <= r["ms_max"] for r in rows)
 
 
