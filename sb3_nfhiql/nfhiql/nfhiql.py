@@ -150,15 +150,19 @@ class NFHIQL(OfflineGoalAlgorithm):
         s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
         s_k = p.scale_obs(batch.high_actor_target_observations)
         g_value, g_low, g_high = (p.scale_goal(g) for g in (batch.value_goals, batch.low_actor_goals, batch.high_actor_goals))
-        g_target = p.scale_goal(batch.high_actor_targets)
+        g_target = p.scale_goal(batch.high_actor_targets) if p.subgoal_space == "rep" else None
 
         # Value: the only pass through phi and V with gradient.
         rep_value = p.goal_rep(s, g_value)
         v = p.values(s, rep_value)
         with th.no_grad():
-            obs6 = th.cat([s_next, s, s_next, s, s_k, s])
-            rep6 = p.goal_rep(obs6, th.cat([g_value, g_low, g_low, g_high, g_high, g_target]))
-            rep_next_value, rep_low, rep_next_low, rep_high, rep_k_high, rep_target = rep6.chunk(6)
+            # phi(s, s_{t+k}) is needed only as the target of latent subgoals.
+            rep_obs, rep_goals = [s_next, s, s_next, s, s_k], [g_value, g_low, g_low, g_high, g_high]
+            if p.subgoal_space == "rep":
+                rep_obs.append(s)
+                rep_goals.append(g_target)
+            reps = p.goal_rep(th.cat(rep_obs), th.cat(rep_goals)).chunk(len(rep_obs))
+            rep_next_value, rep_low, rep_next_low, rep_high, rep_k_high = reps[:5]
             target_v, target_next_v = p.values(
                 th.cat([s, s_next]), th.cat([rep_value.detach(), rep_next_value]), target=True
             ).chunk(2, dim=-1)
@@ -173,7 +177,7 @@ class NFHIQL(OfflineGoalAlgorithm):
             low_w = awr_weights(low_adv, self.low_alpha, MAX_AWR_WEIGHT)
             high_w = awr_weights(high_adv, self.high_alpha, MAX_AWR_WEIGHT)
             if p.subgoal_space == "rep":
-                low_subgoal, high_target = rep_low, rep_target
+                low_subgoal, high_target = rep_low, reps[5]
             else:
                 low_subgoal, high_target = p.state_subgoal(batch.low_actor_goals), p.state_subgoal(batch.high_actor_targets)
 
