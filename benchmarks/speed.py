@@ -231,6 +231,12 @@ def predict_rounds(
     return rows
 
 
+def print_table(header: list[str], lines: list[list[Any]]) -> None:
+    """A Markdown table, as RESULTS.md quotes it."""
+    for cells in [header, ["---"] * len(header), *lines]:
+        print("| " + " | ".join(str(c) for c in cells) + " |")
+
+
 def write_json(path: str, rows: list[dict[str, Any]], **extra: Any) -> None:
     out = pathlib.Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -265,22 +271,21 @@ def main() -> None:
         th.set_num_threads(args.threads[0])
         rows = predict_rounds(args.algos, args.sizes[0], args.predict_rounds,
                               subgoal_update_interval=args.subgoal_update_interval)
-        print("| algo | size | subgoal update interval | path | ms per call (median of round medians, min-max) |")
-        print("|---|---|---|---|---|")
-        for r in rows:
-            print(f"| {r['algo']} | {r['size']} | {r['subgoal_update_interval']} | {r['path']} | {r['ms']:.3f} "
-                  f"({r['ms_min']:.3f}-{r['ms_max']:.3f}) |")
+        print_table(["algo", "size", "subgoal update interval", "path", "ms per call (median of round medians, min-max)"], [
+            [r["algo"], r["size"], r["subgoal_update_interval"], r["path"], f"{r['ms']:.3f} ({r['ms_min']:.3f}-{r['ms_max']:.3f})"]
+            for r in rows
+        ])
         write_json(args.out, rows, threads=args.threads[0])
         return
     if args.interleave:
         th.set_num_threads(args.threads[0])
         compiled = [False, True] if args.compile else [False]
         rows = interleaved(args.algos, args.sizes[0], args.precisions, compiled, args.interleave, args.steps, device)
-        print("| algo | size | matmul precision | compiled | ms/step | calib matmuls (median, min-max over rounds) |")
-        print("|---|---|---|---|---|---|")
-        for r in rows:
-            print(f"| {r['algo']} | {r['size']} | {r['matmul_precision']} | {'yes' if r['compiled'] else 'no'} | "
-                  f"{r['ms_per_step']:.1f} | {r['calib_matmuls_per_step']:.1f} ({r['calib_matmuls_min']:.1f}-{r['calib_matmuls_max']:.1f}) |")
+        print_table(["algo", "size", "matmul precision", "compiled", "ms/step", "calib matmuls (median, min-max over rounds)"], [
+            [r["algo"], r["size"], r["matmul_precision"], "yes" if r["compiled"] else "no", f"{r['ms_per_step']:.1f}",
+             f"{r['calib_matmuls_per_step']:.1f} ({r['calib_matmuls_min']:.1f}-{r['calib_matmuls_max']:.1f})"]
+            for r in rows
+        ])
         write_json(args.out, rows, threads=args.threads[0])
         return
     rows = []
@@ -299,16 +304,15 @@ def main() -> None:
                     f" sampler {row['sampler_ms']:.3f} ms",
                     flush=True,
                 )
-    header = ("| algo | size | compiled | matmul precision | threads | ms/step | ms/step (learn) | calib matmuls | GFLOP/step | GFLOP/s | predict 1 (ms) "
-              "| predict 64 (ms) | torch pass 1 / 64 (ms) | exported 1 (ms) | sampler (ms) |")
-    print("\n" + header + "\n" + "|---" * 15 + "|")
-    for r in rows:
-        print(
-            f"| {r['algo']} | {r['size']} | {'yes' if r['compiled'] else 'no'} | {r['matmul_precision']} | {r['threads']} | {r['ms_per_step']:.1f} | {r['ms_per_step_learn']:.1f} | "
-            f"{r['calib_matmuls_per_step']:.1f} | {r['gflop_per_step']:.1f} | {r['gflops']:.0f} | {r['predict_1_ms']:.2f} | "
-            f"{r['predict_64_ms']:.2f} | {r['torch_predict_1_ms']:.2f} / {r['torch_predict_64_ms']:.2f} | {r['numpy_predict_1_ms']:.2f} | "
-            f"{r['sampler_ms']:.3f} |"
-        )
+    print()
+    print_table(
+        ["algo", "size", "compiled", "matmul precision", "threads", "ms/step", "ms/step (learn)", "calib matmuls", "GFLOP/step",
+         "GFLOP/s", "predict 1 (ms)", "predict 64 (ms)", "torch pass 1 / 64 (ms)", "exported 1 (ms)", "sampler (ms)"],
+        [[r["algo"], r["size"], "yes" if r["compiled"] else "no", r["matmul_precision"], r["threads"], f"{r['ms_per_step']:.1f}",
+          f"{r['ms_per_step_learn']:.1f}", f"{r['calib_matmuls_per_step']:.1f}", f"{r['gflop_per_step']:.1f}", f"{r['gflops']:.0f}",
+          f"{r['predict_1_ms']:.2f}", f"{r['predict_64_ms']:.2f}", f"{r['torch_predict_1_ms']:.2f} / {r['torch_predict_64_ms']:.2f}",
+          f"{r['numpy_predict_1_ms']:.2f}", f"{r['sampler_ms']:.3f}"] for r in rows],
+    )
     write_json(args.out, rows)
 
 
