@@ -26,18 +26,14 @@ def test_report_table_and_plots(tmp_path) -> None:
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "fractions.png").stat().st_size > 1000
 
 
-def test_gpu_check_runs_its_code_path_on_cpu(tmp_path) -> None:
+def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:
     """benchmarks/gpu_check.py is the one prepared device script: here it must at least run end to end."""
     import gpu_check
 
     out = tmp_path / "gpu_check.json"
-    argv = sys.argv
-    sys.argv = ["gpu_check.py", "--device", "cpu", "--sizes", "cpu", "--steps", "2", "--precisions", "highest",
-                "--no-compile", "--out", str(out)]
-    try:
-        gpu_check.main()
-    finally:
-        sys.argv = argv
+    monkeypatch.setattr(sys, "argv", ["gpu_check.py", "--device", "cpu", "--sizes", "cpu", "--steps", "2",
+                                      "--precisions", "highest", "--no-compile", "--out", str(out)])
+    gpu_check.main()
     result = json.loads(out.read_text())
     assert result["correctness"]["ok"], result["correctness"]
     assert {"value_loss", "high_actor_loss", "low_actor_loss"} <= set(result["correctness"])
@@ -45,22 +41,18 @@ def test_gpu_check_runs_its_code_path_on_cpu(tmp_path) -> None:
     assert timing["precision"] == "highest" and timing["ms_per_step"] > 0
 
 
-def test_speed_table_and_interleaved_rows(tmp_path) -> None:
+def test_speed_table_and_interleaved_rows(tmp_path, monkeypatch) -> None:
     """benchmarks/speed.py end to end at the smallest setting: every column, and the turn-by-turn A/B."""
     import speed
 
-    argv = sys.argv
-    try:
-        sys.argv = ["speed.py", "--algos", "gcbc", "--sizes", "cpu", "--steps", "2", "--out", str(tmp_path / "t.json")]
+    for args in (
+        ["--steps", "2", "--out", str(tmp_path / "t.json")],
+        ["--steps", "2", "--interleave", "2", "--precisions", "highest", "medium", "--out", str(tmp_path / "i.json")],
+        ["--algos", "gcbc", "hiql", "--predict-rounds", "2", "--subgoal-update-interval", "3",
+         "--out", str(tmp_path / "p.json")],
+    ):
+        monkeypatch.setattr(sys, "argv", ["speed.py", "--algos", "gcbc", "--sizes", "cpu", *args])
         speed.main()
-        sys.argv = ["speed.py", "--algos", "gcbc", "--sizes", "cpu", "--steps", "2", "--interleave", "2",
-                    "--precisions", "highest", "medium", "--out", str(tmp_path / "i.json")]
-        speed.main()
-        sys.argv = ["speed.py", "--algos", "gcbc", "hiql", "--sizes", "cpu", "--predict-rounds", "2",
-                    "--subgoal-update-interval", "3", "--out", str(tmp_path / "p.json")]
-        speed.main()
-    finally:
-        sys.argv = argv
     (row,) = json.loads((tmp_path / "t.json").read_text())["rows"]
     for key in ("ms_per_step", "ms_per_step_learn", "calib_ms", "predict_1_ms", "predict_64_ms", "torch_predict_1_ms",
                 "numpy_predict_1_ms", "sampler_ms"):
@@ -76,15 +68,11 @@ def test_speed_table_and_interleaved_rows(tmp_path) -> None:
     assert all(0 < r["ms_min"] <= r["ms"] <= r["ms_max"] for r in rows)
 
 
-def test_ops_experiments_run(capsys) -> None:
+def test_ops_experiments_run(capsys, monkeypatch) -> None:
     """benchmarks/ops.py, the operator timings behind RESULTS.md, runs its cheap experiments end to end."""
     import ops
 
-    argv = sys.argv
-    sys.argv = ["ops.py", "--only", "layer_norm", "faults", "numpy", "--threads", "1"]
-    try:
-        ops.main()
-    finally:
-        sys.argv = argv
+    monkeypatch.setattr(sys, "argv", ["ops.py", "--only", "layer_norm", "faults", "numpy", "--threads", "1"])
+    ops.main()
     out = capsys.readouterr().out
     assert "layer_norm 2x4096x512: no affine" in out and "minor faults" in out and "exact GELU" in out
