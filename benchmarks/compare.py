@@ -60,8 +60,8 @@ def run_one(run: Run) -> dict[str, Any]:
     import torch as th
 
     from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.common.evaluation import GoalEvalCallback
-    from sb3_nfhiql.common.loaders import load_dataset
+    from sb3_nfhiql.datasets import load_dataset
+    from sb3_nfhiql.evaluation import GoalEvalCallback
     from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
 
     th.set_num_threads(run.threads)

@@ -28,10 +28,15 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from speed import SIZES, build_model, timed  # noqa: E402
 
 from sb3_nfhiql import NFHIQL  # noqa: E402
-from sb3_nfhiql.common.buffers import GoalBatch  # noqa: E402
-from sb3_nfhiql.common.offline_algorithm import float32_matmul_precision  # noqa: E402
+from sb3_nfhiql.common.buffers import HierarchicalBatch  # noqa: E402
+from sb3_nfhiql.common.utils import float32_matmul_precision  # noqa: E402
 
-LOSSES = ("value_loss", "high_actor_loss", "low_actor_loss")
+# log key -> the name gpu_check reports it under
+LOSSES = {
+    "value/value_loss": "value_loss",
+    "high_actor/actor_loss": "high_actor_loss",
+    "low_actor/actor_loss": "low_actor_loss",
+}
 
 
 def build(size_name: str, device: str) -> NFHIQL:
@@ -40,8 +45,8 @@ def build(size_name: str, device: str) -> NFHIQL:
     return model
 
 
-def batch_to(batch: GoalBatch, device: th.device) -> GoalBatch:
-    return GoalBatch(*(x.to(device) for x in batch))
+def batch_to(batch: HierarchicalBatch, device: th.device) -> HierarchicalBatch:
+    return type(batch)(*(x.to(device) for x in batch))
 
 
 def check_correctness(size_name: str, device: str) -> dict[str, Any]:
@@ -53,8 +58,8 @@ def check_correctness(size_name: str, device: str) -> dict[str, Any]:
     with float32_matmul_precision("highest"):
         loss_cpu, info_cpu = cpu.compute_losses(batch)
         loss_dev, info_dev = dev.compute_losses(batch_to(batch, dev.device))
-        for name in LOSSES:
-            a, b = float(info_cpu[name]), float(info_dev[name])
+        for key, name in LOSSES.items():
+            a, b = float(info_cpu[key]), float(info_dev[key])
             out[name] = {"cpu": a, "device": b, "rel_diff": abs(a - b) / max(abs(a), 1e-8)}
         for model, loss in ((cpu, loss_cpu), (dev, loss_dev)):
             model._clip_and_step(loss)
@@ -64,7 +69,7 @@ def check_correctness(size_name: str, device: str) -> dict[str, Any]:
     ]
     worst = max(diffs, key=lambda d: d[1])
     out["max_param_diff_after_step"] = {"name": worst[0], "value": worst[1]}
-    out["ok"] = all(out[n]["rel_diff"] < 1e-4 for n in LOSSES) and worst[1] < 1e-4
+    out["ok"] = all(out[n]["rel_diff"] < 1e-4 for n in LOSSES.values()) and worst[1] < 1e-4
     return out
 
 

@@ -18,18 +18,24 @@ if _TORCH:
     from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
     from sb3_nfhiql.common.flows import ConditionalRealNVP
     from sb3_nfhiql.common.heads import DiagGaussianHead
-    from sb3_nfhiql.common.loaders import load_dataset
+    from sb3_nfhiql.datasets import load_dataset
     from sb3_nfhiql.gcbc import GCBC
     from sb3_nfhiql.gciql import GCIQL
     from sb3_nfhiql.hiql import HIQL
     from sb3_nfhiql.nfgciql import NFGCIQL
     from sb3_nfhiql.nfhiql import NFHIQL
 
+    # The composition root: common/ resolves env ids and dataset names through what is installed here, so that it
+    # imports nothing above itself (docs/DESIGN.md, "Layers").
+    from sb3_nfhiql.common import sources
+
+    sources.install(dataset_loader="sb3_nfhiql.datasets:load_dataset", env_maker="sb3_nfhiql.envs:make_goal_env")
+
 # Environment code imports MuJoCo and OGBench: loaded on first use so that training alone stays light.
 _LAZY = {
     "make_goal_env": "sb3_nfhiql.envs",
-    "evaluate_goal_reaching": "sb3_nfhiql.common.evaluation",
-    "GoalEvalCallback": "sb3_nfhiql.common.evaluation",
+    "evaluate_goal_reaching": "sb3_nfhiql.evaluation",
+    "GoalEvalCallback": "sb3_nfhiql.evaluation",
     "builtin_dataset_path": "sb3_nfhiql.datasets",
     "BUILTIN_DATASETS": "sb3_nfhiql.datasets",
 }

@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     enjoy.add_argument("--model", default=None, help="path of a model zip (instead of a run folder)")
     enjoy.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic ones")
     enjoy.add_argument("--video-dir", default=None, help="record one episode per task (needs MUJOCO_GL)")
+    enjoy.add_argument("--allow-pickle", action="store_true",
+                       help="load a zip without a manifest (sb3-nfhiql <= 0.3.0) by unpickling it: this runs any "
+                       "code the file holds, so only for files from a source you trust")
 
     gen = sub.add_parser("generate", help="generate a built-in dataset into the cache")
     gen.add_argument("--env", default=DEFAULT_ENV, help="built-in dataset name")
@@ -138,7 +141,7 @@ def plot_runs(runs: Sequence[os.PathLike | str], output: os.PathLike | str, titl
         path = pathlib.Path(run) / "evaluations.npz"
         if not path.exists():
             raise FileNotFoundError(f"runs: expected {path}, found no file")
-        data = np.load(path)
+        data = np.load(path, allow_pickle=False)
         success = 100 * np.asarray(data["successes"], float).mean(axis=1)
         ax.plot(data["timesteps"], success, marker="o", label=pathlib.Path(run).name)
     ax.set_xlabel("gradient steps")
@@ -161,8 +164,8 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     from stable_baselines3.common.logger import configure
 
     from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.common.evaluation import GoalEvalCallback, evaluate_goal_reaching
-    from sb3_nfhiql.common.loaders import load_dataset
+    from sb3_nfhiql.datasets import load_dataset
+    from sb3_nfhiql.evaluation import GoalEvalCallback, evaluate_goal_reaching
     from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
 
     started = time.time()
@@ -254,7 +257,7 @@ def _has_tensorboard() -> bool:
 
 def enjoy(args: argparse.Namespace) -> Any:
     from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.common.evaluation import evaluate_goal_reaching
+    from sb3_nfhiql.evaluation import evaluate_goal_reaching
 
     _set_threads(args.threads)
     env_id = args.env or DEFAULT_ENV
@@ -274,7 +277,7 @@ def enjoy(args: argparse.Namespace) -> Any:
         if config.exists():
             env_kwargs = dict((yaml.safe_load(config.read_text()) or {}).get("env_kwargs") or {})
     env_kwargs.update(_kv(args.eval_env_kwargs))
-    model = algo_cls.load(path, device=args.device)
+    model = algo_cls.load(path, device=args.device, allow_pickle=args.allow_pickle)
     print(f"Loaded {path}")
     episodes = args.eval_episodes or 50
     result = evaluate_goal_reaching(

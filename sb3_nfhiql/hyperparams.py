@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import inspect
 import os
@@ -9,9 +10,9 @@ import pathlib
 import sys
 from typing import Any, Optional, Union
 
-import torch as th
 import yaml
-from torch import nn
+
+from sb3_nfhiql.common.save_util import ALLOWED_CLASSES
 
 # Keys a YAML entry may hold besides the algorithm's constructor arguments.
 RESERVED_KEYS = (
@@ -48,14 +49,74 @@ class Hyperparams:
     raw: dict[str, Any]
 
 
+# Names a policy_kwargs string may use, as rl-zoo files write them (nn.ReLU, th.optim.AdamW): activations and
+# optimisers only. Everything else in such a string (calls other than dict(...), attributes, subscripts, imports)
+# is refused before anything runs.
+_SAFE_NAMES: dict[str, Any] = {
+    f"{prefix}{path[len('torch.'):]}": cls
+    for path, cls in ALLOWED_CLASSES.items()
+    for prefix in ("th.", "torch.", "")
+    if prefix or path.startswith("torch.nn.")
+}
+_CONSTANTS = {"True": True, "False": False, "None": None}
+
+
+def _dotted(node: ast.AST) -> Optional[str]:
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        base = _dotted(node.value)
+        return None if base is None else f"{base}.{node.attr}"
+    return None
+
+
+def safe_literal_eval(text: str, where: str) -> Any:
+    """Evaluate a Python expression made of literals, tuples, lists, dicts, ``dict(key=...)`` calls and the
+    allow-listed activation and optimiser names; a :class:`HyperparamsError` naming the first thing that is not.
+
+    :param text: the expression
+    :param where: what to name in the error
+    """
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as e:
+        raise HyperparamsError(f"{where}: expected a Python expression such as \"dict(...)\", found {text!r} ({e.msg})") from e
+
+    def value(node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            operand = value(node.operand)
+            if isinstance(operand, (int, float)) and not isinstance(operand, bool):
+                return -operand if isinstance(node.op, ast.USub) else operand
+        if isinstance(node, ast.Tuple):
+            return tuple(value(e) for e in node.elts)
+        if isinstance(node, ast.List):
+            return [value(e) for e in node.elts]
+        if isinstance(node, ast.Dict) and None not in node.keys:
+            return {value(k): value(v) for k, v in zip(node.keys, node.values)}
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+            if all(kw.arg is not None for kw in node.keywords):
+                return {kw.arg: value(kw.value) for kw in node.keywords}
+        name = _dotted(node)
+        if name in _CONSTANTS:
+            return _CONSTANTS[name]
+        if name in _SAFE_NAMES:
+            return _SAFE_NAMES[name]
+        raise HyperparamsError(
+            f"{where}: expected literals, dict(...) and allow-listed names (activations such as nn.ReLU, optimisers "
+            f"such as th.optim.AdamW), found {ast.unparse(node)!r} in {text!r}"
+        )
+
+    return value(tree.body)
+
+
 def eval_policy_kwargs(text: Union[str, dict[str, Any]], where: str = "policy_kwargs") -> dict[str, Any]:
-    """Evaluate a ``policy_kwargs`` string as rl-zoo does (``dict(...)`` with ``nn`` and ``th`` in scope)."""
+    """Evaluate a ``policy_kwargs`` string as rl-zoo files write them (``dict(...)`` with ``nn`` and ``th`` names),
+    with :func:`safe_literal_eval`: nothing in the string can run code."""
     if isinstance(text, dict):
         return text
-    try:
-        value = eval(text, {"__builtins__": {"dict": dict, "list": list, "tuple": tuple}, "nn": nn, "th": th})
-    except Exception as e:  # noqa: BLE001 - any failure is the user's string
-        raise HyperparamsError(f"{where}: expected a Python expression such as \"dict(...)\", found {text!r} ({e})") from e
+    value = safe_literal_eval(str(text), where)
     if not isinstance(value, dict):
         raise HyperparamsError(f"{where}: expected an expression giving a dict, found {text!r} -> {type(value).__name__}")
     return value
@@ -69,8 +130,8 @@ def parse_overrides(items: Optional[list[str]]) -> dict[str, Any]:
             raise HyperparamsError(f"-params: expected key:value, found {item!r}")
         key, value = item.split(":", 1)
         try:
-            out[key] = eval(value, {"__builtins__": {"dict": dict, "True": True, "False": False, "None": None}, "nn": nn})
-        except Exception:  # noqa: BLE001 - plain strings such as a path
+            out[key] = safe_literal_eval(value, f"-params {key}")
+        except HyperparamsError:  # plain strings such as a path
             out[key] = value
     return out
 

@@ -5,7 +5,7 @@ package's algorithms in ``rl_zoo3.ALGOS`` and its goal envs in gymnasium's regis
     python -m sb3_nfhiql.zoo enjoy --algo nfhiql --env pointmaze-medium-navigate-v0 -f logs --no-render -n 2000
 
 rl-zoo3 has no plugin mechanism and bites an offline algorithm in three places, which this wrapper mends
-(SPEC section 7): the YAML entry is resolved with :func:`sb3_nfhiql.hyperparams.read_hyperparams` (our
+(docs/DESIGN.md): the YAML entry is resolved with :func:`sb3_nfhiql.hyperparams.read_hyperparams` (our
 ``default`` / ``ENV`` / ``ENV@PRESET`` merge, checked keys) and handed to the zoo as a one-entry file that names
 the dataset; YAML ``env_kwargs`` are forwarded to the evaluation env (the zoo drops them); ``eval_episodes``
 becomes ``--eval-episodes``. Success is logged by the zoo's EvalCallback from ``info["is_success"]``, which the

@@ -1,46 +1,18 @@
-"""The flat baselines GCIQL, NF-GCIQL and GCBC: learning, stateless predict, save/load, evaluation, errors,
-and that they learn what they should (V ranks goals by distance, GCBC heads for the goal)."""
+"""The flat baselines GCIQL, NF-GCIQL and GCBC beyond the algorithm contract (tests/test_contract.py: training,
+save/load, stateless predict, export, resume, bad input, SB3 compatibility): GCIQL's critic and target, that they
+learn what they should (V ranks goals by distance, GCBC heads for the goal), and their own arguments."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch as th
-from conftest import PointGoalEnv, point_dataset
+from conftest import point_dataset
 from scipy.stats import spearmanr
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_nfhiql.common.flows import ConditionalRealNVP
-from sb3_nfhiql.common.heads import DiagGaussianHead
-from sb3_nfhiql.gcbc import GCBC
-from sb3_nfhiql.gciql import GCIQL
-from sb3_nfhiql.nfgciql import NFGCIQL
+from sb3_nfhiql import GCBC, GCIQL, NFGCIQL, ConditionalRealNVP, DiagGaussianHead
 
 GAUSSIAN = dict(hidden=(32, 32))
-FLOW = dict(n_couplings=2, hidden=(32, 32))
-
-# (class, policy_kwargs, expected head): the four configurations a user gets from the defaults or one switch.
-CONFIGS = {
-    "GCIQL": (GCIQL, dict(value_hidden=(32, 32), actor_kwargs=GAUSSIAN), DiagGaussianHead),
-    "NFGCIQL": (NFGCIQL, dict(value_hidden=(32, 32), actor_kwargs=FLOW), ConditionalRealNVP),
-    "GCBC": (GCBC, dict(actor_kwargs=GAUSSIAN), DiagGaussianHead),
-    "GCBC-flow": (GCBC, dict(actor_head="flow", actor_kwargs=FLOW), ConditionalRealNVP),
-}
-
-
-def small_model(name, dataset, **kwargs):
-    cls, policy_kwargs, _ = CONFIGS[name]
-    return cls(dataset=dataset, batch_size=32, seed=0, policy_kwargs=policy_kwargs, **kwargs)
-
-
-def goal_obs(dataset, rows, goal_rows):
-    return {
-        "observation": dataset.observations[rows],
-        "achieved_goal": dataset.observations[rows],
-        "desired_goal": dataset.observations[goal_rows],
-    }
 
 
 @pytest.fixture(scope="module")
@@ -57,52 +29,26 @@ def same_episode_pairs(ds, n, max_ahead, min_ahead=0, seed=0):
     return ds.observations[ds.episode_starts[e] + t], ds.observations[ds.episode_starts[e] + k]
 
 
-@pytest.mark.parametrize("name", list(CONFIGS))
-def test_learn_save_load_same_deterministic_predictions(name, small_point_dataset, tmp_path) -> None:
-    cls, _, head = CONFIGS[name]
-    model = small_model(name, small_point_dataset)
+@pytest.mark.parametrize("cls, head", [(GCIQL, DiagGaussianHead), (NFGCIQL, ConditionalRealNVP), (GCBC, DiagGaussianHead)])
+def test_default_actor_heads(cls, head, small_point_dataset) -> None:
+    """NF-GCIQL is GCIQL with a flow actor; GCIQL and GCBC default to OGBench's Gaussian one."""
+    model = cls(dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=dict(actor_kwargs=GAUSSIAN))
     assert isinstance(model.policy.actor, head)
-    model.learn(30, log_interval=10)
-    assert model.num_timesteps == 30
-    obs = goal_obs(small_point_dataset, np.arange(5), np.arange(40, 45))
-    before, state = model.predict(obs, deterministic=True)
-    assert state is None, "flat policies are stateless"
-    model.save(tmp_path / "model.zip")
-    loaded = cls.load(tmp_path / "model.zip", device="cpu")
-    assert type(loaded.policy) is type(model.policy) and isinstance(loaded.policy.actor, head)
-    after, _ = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(before, after)
-    assert loaded.dataset is None, "the dataset must not travel in the zip"
-    for (key, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values()):
-        assert th.equal(a, b), key
-    # Unbatched float64 input: one float32 action within the bounds, the state handed back as given.
-    single = {k: v[0].astype(np.float64) for k, v in obs.items()}
-    action, state = loaded.predict(single, state="untouched", deterministic=False)
-    assert action.shape == (2,) and action.dtype == np.float32 and np.all(np.abs(action) <= 1.0)
-    assert state == "untouched"
-    loaded.set_dataset(small_point_dataset)
-    loaded.learn(5, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 35
-
-
-@pytest.mark.parametrize("name", ["GCIQL", "NFGCIQL", "GCBC"])
-def test_evaluate_policy_with_vec_env(name, small_point_dataset) -> None:
-    model = small_model(name, small_point_dataset)
-    model.learn(10)
-    env = DummyVecEnv([lambda: Monitor(PointGoalEnv(max_steps=15)) for _ in range(2)])
-    rewards, lengths = evaluate_policy(model, env, n_eval_episodes=4, deterministic=True, return_episode_rewards=True)
-    assert len(rewards) == 4 and all(1 <= n <= 15 for n in lengths)
 
 
 def test_gciql_losses_logged_and_target_critic_only_polyak(small_point_dataset) -> None:
-    model = small_model("GCIQL", small_point_dataset, tau=0.1)
+    model = GCIQL(dataset=small_point_dataset, batch_size=32, seed=0, tau=0.1,
+                  policy_kwargs=dict(value_hidden=(32, 32), actor_kwargs=GAUSSIAN))
     p = model.policy
     optimised = {id(q) for group in p.optimizer.param_groups for q in group["params"]}
     assert not any(id(q) in optimised for q in p.target_critic.parameters())
     assert all(id(q) in optimised for q in [*p.critic.parameters(), *p.value.parameters(), *p.actor.parameters()])
     start = [q.clone() for q in p.target_critic.parameters()]
     info = model.train_step()
-    expected = {"value_loss", "critic_loss", "actor_loss", "v_mean", "q_mean", "adv_mean", "adv_std", "weight_mean"}
+    expected = {
+        "value/value_loss", "value/v_mean", "critic/critic_loss", "critic/q_mean",
+        "actor/actor_loss", "actor/adv_mean", "actor/adv_std", "actor/weight_mean",
+    }
     assert expected <= set(info) and all(bool(th.isfinite(v)) for v in info.values())
     # target <- 0.9 target + 0.1 online, after the optimiser step
     for q0, qt, q in zip(start, p.target_critic.parameters(), p.critic.parameters()):
@@ -136,7 +82,7 @@ def test_gciql_value_ranks_goals_by_distance(maze_like_dataset) -> None:
     )
     assert near - far > 2.0, f"V(1 step) - V(8-20 steps) is {near - far:.2f}: the TD backup did not propagate"
     _, info = model.compute_losses(model.sampler.sample(1024))
-    assert float(info["adv_std"]) > 1e-2 and float(info["ess"]) < 0.99, "the AWR weights must not be uniform"
+    assert float(info["actor/adv_std"]) > 1e-2 and float(info["actor/ess"]) < 0.99, "the AWR weights must not be uniform"
 
 
 def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:
@@ -162,19 +108,6 @@ def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:
     assert trained > 0.5, f"mean cosine of the action with g - s is {trained:.3f}"
 
 
-def test_predict_errors_name_the_problem(small_point_dataset) -> None:
-    for name in ("GCIQL", "GCBC"):
-        model = small_model(name, small_point_dataset)
-        with pytest.raises(ValueError, match=r"observation\['observation'\].*\(2,\).*\(3,\)"):
-            model.predict({"observation": np.zeros(3, np.float32), "desired_goal": np.zeros(2, np.float32)})
-        with pytest.raises(ValueError, match="desired_goal"):
-            model.predict({"observation": np.zeros(2, np.float32)})
-        with pytest.raises(ValueError, match="dict"):
-            model.predict(np.zeros(4, np.float32))
-        with pytest.raises(ValueError, match="expected 2 rows"):
-            model.predict({"observation": np.zeros((2, 2), np.float32), "desired_goal": np.zeros((3, 2), np.float32)})
-
-
 @pytest.mark.parametrize(
     "cls, kwargs, field",
     [
@@ -187,7 +120,6 @@ def test_predict_errors_name_the_problem(small_point_dataset) -> None:
                 (dict(tau=0.0), "tau"),
                 (dict(alpha=-1.0), "alpha"),
                 (dict(alpha=float("nan")), "alpha"),
-                (dict(batch_size=0), "batch_size"),
                 (dict(value_p_curgoal=0.5), "value_p_curgoal"),
                 (dict(policy_kwargs=dict(actor_head="diffusion")), "actor_head"),
             ]
@@ -202,10 +134,3 @@ def test_predict_errors_name_the_problem(small_point_dataset) -> None:
 def test_bad_arguments_are_named(cls, kwargs, field, small_point_dataset) -> None:
     with pytest.raises(ValueError, match=field):
         cls(dataset=small_point_dataset, **kwargs)
-
-
-@pytest.mark.parametrize("cls, policy_kwargs", [(GCIQL, dict(value_hidden=(8,))), (GCBC, {})])
-def test_learn_without_dataset_is_a_clear_error(cls, policy_kwargs) -> None:
-    model = cls(env=PointGoalEnv(), policy_kwargs=dict(actor_kwargs=GAUSSIAN, **policy_kwargs))
-    with pytest.raises(ValueError, match="dataset"):
-        model.learn(1)

@@ -1,4 +1,4 @@
-"""The goal-relabelling sampler: index validity, mixture proportions, geometric offsets, rewards and masks."""
+"""The goal-relabelling samplers (flat and hierarchical): index validity, mixture proportions, geometric offsets, rewards and masks."""
 
 from __future__ import annotations
 
@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
+from sb3_nfhiql.common.buffers import (
+    FlatBatch,
+    GoalRelabelSampler,
+    GoalSampling,
+    HierarchicalGoalSampling,
+    HierarchicalRelabelSampler,
+)
 from sb3_nfhiql.common.dataset import GoalDataset
 
 
@@ -30,8 +36,10 @@ def episode_of(ds: GoalDataset) -> np.ndarray:
 @pytest.mark.parametrize("p", [(0.2, 0.5, 0.3), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)])
 def test_indices_never_cross_episodes(p: tuple[float, float, float]) -> None:
     ds = tiny_dataset()
-    sampling = GoalSampling(discount=0.9, subgoal_steps=3, value_p_curgoal=p[0], value_p_trajgoal=p[1], value_p_randomgoal=p[2])
-    sampler = GoalRelabelSampler(ds, sampling, seed=1)
+    sampling = HierarchicalGoalSampling(
+        discount=0.9, subgoal_steps=3, value_p_curgoal=p[0], value_p_trajgoal=p[1], value_p_randomgoal=p[2]
+    )
+    sampler = HierarchicalRelabelSampler(ds, sampling, seed=1)
     i = {k: v.numpy() for k, v in sampler.sample_indices(20000).items()}
     ep, ends = episode_of(ds), ds.episode_ends
     idx = i["idx"]
@@ -40,16 +48,16 @@ def test_indices_never_cross_episodes(p: tuple[float, float, float]) -> None:
     # Exhaustive: every row but the last of each episode is drawn.
     assert set(idx) == set(np.flatnonzero(~ds.terminals))
     np.testing.assert_array_equal(i["low_goal"], np.minimum(idx + 3, final))
-    for key in ("high_goal", "high_target"):
+    for key in ("actor_goal", "high_target"):
         assert (ep[i[key]] == ep[idx]).all() and (i[key] > idx).all() and (i[key] <= final).all()
-    np.testing.assert_array_equal(i["high_target"], np.minimum(idx + 3, i["high_goal"]))
+    np.testing.assert_array_equal(i["high_target"], np.minimum(idx + 3, i["actor_goal"]))
     if p[2] == 0.0:  # without random goals, value goals are the current row or a later row of the same episode
         assert (ep[i["value_goal"]] == ep[idx]).all() and (i["value_goal"] >= idx).all()
 
 
 def test_batch_contents_match_indices() -> None:
     ds = tiny_dataset()
-    sampler = GoalRelabelSampler(ds, GoalSampling(subgoal_steps=2), seed=0)
+    sampler = HierarchicalRelabelSampler(ds, HierarchicalGoalSampling(subgoal_steps=2), seed=0)
     batch = sampler.sample(4096)
     idx = batch.observations[:, 0].long()
     np.testing.assert_array_equal(batch.next_observations[:, 0].numpy(), (idx + 1).numpy())
@@ -60,6 +68,18 @@ def test_batch_contents_match_indices() -> None:
     assert th.equal(batch.masks, 1.0 - at_goal.float())
     assert batch.rewards.shape == (4096,) and batch.masks.shape == (4096,)
     assert th.equal(batch.high_actor_target_observations, batch.high_actor_targets)
+    assert batch.high_actor_goals is batch.actor_goals
+
+
+def test_flat_and_hierarchical_batches_share_their_draws() -> None:
+    """The hierarchical sampler adds fields to the flat batch and consumes no extra random numbers."""
+    ds = tiny_dataset()
+    flat = GoalRelabelSampler(ds, GoalSampling(), seed=5).sample(512)
+    hier = HierarchicalRelabelSampler(ds, HierarchicalGoalSampling(subgoal_steps=4), seed=5).sample(512)
+    assert isinstance(flat, FlatBatch) and flat._fields == hier._fields[: len(flat._fields)]
+    assert all(th.equal(a, b) for a, b in zip(flat, hier))
+    idx = hier.observations[:, 0].long()
+    assert (hier.low_actor_goals[:, 0].long() - idx).max() <= 4
 
 
 def test_value_goal_mixture_proportions() -> None:
@@ -99,7 +119,7 @@ def test_geometric_offset_mean_and_clip() -> None:
 def test_uniform_actor_goals() -> None:
     ds = tiny_dataset((101,) * 10)
     i = GoalRelabelSampler(ds, GoalSampling(), seed=0).sample_indices(100_000)
-    idx, goal = i["idx"].numpy(), i["high_goal"].numpy()
+    idx, goal = i["idx"].numpy(), i["actor_goal"].numpy()
     first_row = idx % 101 == 0
     # From an episode's first row the goal is uniform over rows 1..100: mean 50.5.
     rel = goal[first_row] - idx[first_row]
@@ -127,4 +147,7 @@ def test_seeded_and_reproducible() -> None:
 )
 def test_bad_settings_are_named(kwargs: dict, field: str) -> None:
     with pytest.raises(ValueError, match=field):
-        GoalSampling(**kwargs)
+        HierarchicalGoalSampling(**kwargs)
+    if field != "subgoal_steps":
+        with pytest.raises(ValueError, match=field):
+            GoalSampling(**kwargs)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import types
 import warnings
 from pathlib import Path
 
@@ -15,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
-from sb3_nfhiql.common.loaders import load_dataset, save_npz
+from sb3_nfhiql.datasets import load_dataset, loading
+from sb3_nfhiql.formats import save_npz
 
 # ---------------------------------------------------------------------------------------------------------------
 # Helpers
@@ -582,19 +582,15 @@ def test_builtin_names(tmp_path, monkeypatch, npz_file):
         calls.append((name, split, kwargs))
         return str(path)
 
-    fake = types.ModuleType("sb3_nfhiql.datasets")
-    fake.BUILTIN_DATASETS = {"pointmaze-tiny-navigate-v0": None}
-    fake.builtin_dataset_path = builtin_dataset_path
-    monkeypatch.setitem(sys.modules, "sb3_nfhiql.datasets", fake)
+    # The resolver imports the built-in datasets directly: the fakes replace the names it looks up.
+    monkeypatch.setattr(loading, "BUILTIN_DATASETS", ("pointmaze-tiny-navigate-v0",))
+    monkeypatch.setattr(loading, "builtin_dataset_path", builtin_dataset_path)
     monkeypatch.chdir(tmp_path)
     ds = load_dataset("pointmaze-tiny-navigate-v0", split="val", goal_indices=[0, 1], size=100)
     assert calls == [("pointmaze-tiny-navigate-v0", "val", {"size": 100})]
     np.testing.assert_array_equal(ds.achieved_goals, obs[:, :2])
     with pytest.raises(FileNotFoundError, match="does not exist.*pointmaze-tiny-navigate-v0"):
         load_dataset("pointmaze-unknown-v0")
-    monkeypatch.setitem(sys.modules, "sb3_nfhiql.datasets", None)
-    with pytest.raises(FileNotFoundError, match="does not exist.*importing sb3_nfhiql.datasets failed"):
-        load_dataset("pointmaze-tiny-navigate-v0")
 
 
 def test_bad_source_type():

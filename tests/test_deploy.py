@@ -1,50 +1,38 @@
-"""The NumPy export reproduces the PyTorch policy's deterministic actions, state included, without torch."""
+"""The NumPy export's format and features beyond the per-algorithm contract: flow features (LU mixing, random
+permutations, context encoders, squashing, layer norm), raw-state subgoals, format-1 files, the NumPy pass of
+deterministic predict following weight edits, and large batches staying with PyTorch.
+
+That every registered algorithm and head exports PyTorch's deterministic actions (to a file, in memory, and
+with torch missing) is tests/test_contract.py's."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
-import textwrap
 
 import numpy as np
 import pytest
 import torch as th
-from test_nfhiql import goal_obs
+from conftest import goal_obs, perturbed
 
-from sb3_nfhiql import GCBC, GCIQL, HIQL, NFGCIQL, NFHIQL
+from sb3_nfhiql import GCBC, HIQL, NFHIQL
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 
 FLOW = dict(n_couplings=3, hidden=(32, 32))
 
-
-def perturbed(model):
-    """Trained-looking weights: the flows' zero-initialised last layers would hide errors in the export."""
-    g = th.Generator().manual_seed(0)
-    with th.no_grad():
-        for p in model.policy.parameters():
-            p.add_(0.1 * th.randn(p.shape, generator=g))
-    return model
-
-
+# Export features the contract's default configurations do not reach.
 CASES = {
-    "nfhiql-reverse": (NFHIQL, dict(value_hidden=(32,), high_actor_kwargs=FLOW, low_actor_kwargs=FLOW)),
-    "nfhiql-lu-encoder-squash": (NFHIQL, dict(
+    "flow-lu-encoder-squash": (NFHIQL, dict(
         value_hidden=(32,), high_actor_kwargs=dict(FLOW, permutation="lu", context_encoder=(16,), context_features=8),
         low_actor_kwargs=dict(FLOW, permutation="random", layer_norm=True, squash=True))),
-    "nfhiql-state-subgoals": (NFHIQL, dict(value_hidden=(32,), high_actor_kwargs=FLOW, low_actor_kwargs=FLOW,
-                                           normalize_observations=True)),
-    "hiql": (HIQL, dict(value_hidden=(32,), high_actor_kwargs=dict(hidden=(32, 32)), low_actor_kwargs=dict(hidden=(32,)))),
-    "gciql": (GCIQL, dict(value_hidden=(32,), actor_kwargs=dict(hidden=(32, 32)))),
-    "nfgciql": (NFGCIQL, dict(value_hidden=(32,), actor_kwargs=FLOW)),
-    "gcbc": (GCBC, dict(actor_kwargs=dict(hidden=(32,), layer_norm=True))),
+    "state-subgoals": (NFHIQL, dict(value_hidden=(32,), high_actor_kwargs=FLOW, low_actor_kwargs=FLOW,
+                                    normalize_observations=True)),
+    "gaussian-layer-norm": (GCBC, dict(actor_kwargs=dict(hidden=(32,), layer_norm=True))),
 }
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_numpy_policy_matches_torch(case, small_point_dataset, tmp_path) -> None:
     cls, policy_kwargs = CASES[case]
-    extra = dict(subgoal_space="state") if case == "nfhiql-state-subgoals" else {}
-    if cls in (NFHIQL, HIQL):
+    extra = dict(subgoal_space="state") if case == "state-subgoals" else {}
+    if cls is NFHIQL:
         policy_kwargs = dict(policy_kwargs, subgoal_update_interval=2)
     model = perturbed(cls(dataset=small_point_dataset, seed=0, policy_kwargs=policy_kwargs, **extra))
     model.policy.numpy_predict = False  # the reference: PyTorch's forward pass
@@ -64,29 +52,6 @@ def test_numpy_policy_matches_torch(case, small_point_dataset, tmp_path) -> None
     assert one.shape == (2,)
 
 
-def test_runs_without_torch(small_point_dataset, tmp_path) -> None:
-    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-reverse"][1]))
-    model.policy.numpy_predict = False
-    path = export_numpy(model, tmp_path / "policy.npz")
-    obs = goal_obs(small_point_dataset, np.arange(2), np.arange(30, 32))
-    expected, _ = model.predict(obs, deterministic=True)
-    script = textwrap.dedent(f"""
-        import sys, numpy as np
-        class Block:
-            def find_spec(self, name, path=None, target=None):
-                if name.split(".")[0] in ("torch", "gymnasium", "stable_baselines3", "scipy"):
-                    raise ImportError("blocked: " + name)
-        sys.meta_path.insert(0, Block())
-        from sb3_nfhiql.deploy import NumpyPolicy
-        policy = NumpyPolicy({str(path)!r})
-        obs = {{"observation": np.array({obs['observation'].tolist()}, np.float32),
-                "desired_goal": np.array({obs['desired_goal'].tolist()}, np.float32)}}
-        print(repr(policy.predict(obs)[0].tolist()))
-    """)
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
-    np.testing.assert_allclose(np.array(eval(out)), expected, atol=1e-5)
-
-
 # ---- the same NumPy pass inside the PyTorch policies' deterministic CPU predict -------------------------------
 def _predict_both(model, obs, state=None, start=None):
     model.policy.numpy_predict = False
@@ -98,7 +63,7 @@ def _predict_both(model, obs, state=None, start=None):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_deterministic_predict_runs_numpy_and_matches_torch(case, small_point_dataset) -> None:
     cls, policy_kwargs = CASES[case]
-    extra = dict(subgoal_space="state") if case == "nfhiql-state-subgoals" else {}
+    extra = dict(subgoal_space="state") if case == "state-subgoals" else {}
     model = perturbed(cls(dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=policy_kwargs, **extra))
     obs = goal_obs(small_point_dataset, np.arange(3), np.arange(50, 53))
     (expected, _), (actions, _) = _predict_both(model, obs)
@@ -116,10 +81,10 @@ def test_numpy_predict_follows_loaded_and_edited_weights(small_point_dataset, tm
     import copy
     import pickle
 
-    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-lu-encoder-squash"][1]))
+    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["flow-lu-encoder-squash"][1]))
     obs = goal_obs(small_point_dataset, np.arange(2), np.arange(40, 42))
     before, _ = model.predict(obs, deterministic=True)
-    other = perturbed(NFHIQL(dataset=small_point_dataset, seed=5, policy_kwargs=CASES["nfhiql-lu-encoder-squash"][1]))
+    other = perturbed(NFHIQL(dataset=small_point_dataset, seed=5, policy_kwargs=CASES["flow-lu-encoder-squash"][1]))
     model.set_parameters(other.get_parameters())
     (expected, _), (loaded, _) = _predict_both(model, obs)
     assert not np.allclose(loaded, before)
@@ -154,7 +119,7 @@ def test_reads_format_1_files(small_point_dataset, tmp_path) -> None:
 
     from sb3_nfhiql.common.flows import LULinear
 
-    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["nfhiql-lu-encoder-squash"][1]))
+    model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["flow-lu-encoder-squash"][1]))
     path = export_numpy(model, tmp_path / "v2.npz")
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.logger import KVWriter, Logger
 
-from sb3_nfhiql.common.evaluation import GoalEvalCallback, GoalEvalResult, evaluate_goal_reaching
+from sb3_nfhiql.evaluation import GoalEvalCallback, GoalEvalResult, evaluate_goal_reaching
 from sb3_nfhiql.envs import MazeOracle, MazeOraclePolicy, RandomPolicy, make_goal_env
 
 POINTMAZE = "pointmaze-medium-navigate-v0"
@@ -35,7 +35,7 @@ def test_oracle_solves_every_task(oracle):
 
 
 def test_noisy_data_oracle_reaches_every_goal(oracle):
-    """SPEC 6: the generator's own noisy oracle (OGBench's rule, noise 0.5) reaches every evaluation goal."""
+    """The dataset generator's own noisy oracle (OGBench's rule, noise 0.5) reaches every evaluation goal."""
     policy = MazeOraclePolicy(oracle, noise=0.5, direct_in_goal_cell=False, seed=0)
     result = evaluate_goal_reaching(policy, POINTMAZE, episodes_per_task=3, n_envs=3, deterministic=False)
     assert (result.task_success_rates > 0).all()
@@ -144,7 +144,7 @@ def test_video_is_written_or_skipped_with_a_warning(oracle, tmp_path):
 @pytest.mark.slow
 def test_video_with_egl(tmp_path):
     code = (
-        "from sb3_nfhiql.common.evaluation import evaluate_goal_reaching\n"
+        "from sb3_nfhiql.evaluation import evaluate_goal_reaching\n"
         "from sb3_nfhiql.envs import MazeOracle, MazeOraclePolicy, make_goal_env\n"
         "import imageio, sys\n"
         "o = MazeOracle.from_ogbench_env(make_goal_env('pointmaze-medium-navigate-v0'))\n"

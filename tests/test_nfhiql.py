@@ -1,67 +1,18 @@
-"""NFHIQL / HIQL as SB3 algorithms: learning, hierarchical predict, callbacks, save/load, errors."""
+"""NFHIQL / HIQL beyond the algorithm contract (tests/test_contract.py: training, save/load, predict shapes,
+export, resume, bad input, SB3 compatibility of every registered algorithm): subgoal re-planning, callbacks
+without an env, that the value learns, their arguments, compilation, matmul precision and training mode."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch as th
-from conftest import PointGoalEnv, point_dataset
+from conftest import SMALL, SMALL_GAUSSIAN, PointGoalEnv, goal_obs, point_dataset, small_model
 from scipy.stats import spearmanr
 from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
-from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_nfhiql import HIQL, NFHIQL
-
-SMALL = dict(
-    value_hidden=(64, 64),
-    high_actor_kwargs=dict(n_couplings=2, hidden=(32, 32)),
-    low_actor_kwargs=dict(n_couplings=2, hidden=(32, 32)),
-)
-SMALL_GAUSSIAN = dict(value_hidden=(64, 64), high_actor_kwargs=dict(hidden=(32, 32)), low_actor_kwargs=dict(hidden=(32, 32)))
-
-
-def small_model(dataset, cls=NFHIQL, **kwargs) -> NFHIQL:
-    policy_kwargs = dict(SMALL if cls is NFHIQL else SMALL_GAUSSIAN, **kwargs.pop("policy_kwargs", {}))
-    kwargs.setdefault("seed", 0)
-    return cls(dataset=dataset, batch_size=64, subgoal_steps=5, policy_kwargs=policy_kwargs, **kwargs)
-
-
-def goal_obs(dataset, rows, goal_rows):
-    return {
-        "observation": dataset.observations[rows],
-        "achieved_goal": dataset.observations[rows],
-        "desired_goal": dataset.observations[goal_rows],
-    }
-
-
-@pytest.mark.parametrize("cls", [NFHIQL, HIQL])
-def test_save_load_same_deterministic_predictions(cls, small_point_dataset, tmp_path) -> None:
-    model = small_model(small_point_dataset, cls)
-    model.learn(30)
-    obs = goal_obs(small_point_dataset, np.arange(5), np.arange(40, 45))
-    before, _ = model.predict(obs, deterministic=True)
-    model.save(tmp_path / "model.zip")
-    loaded = cls.load(tmp_path / "model.zip", device="cpu")
-    after, _ = loaded.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(before, after)
-    assert loaded.dataset is None, "the dataset must not travel in the zip"
-    for (name, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values()):
-        assert th.equal(a, b), name
-    # Prediction needs no dataset; continuing training reloads nothing when given one.
-    loaded.set_dataset(small_point_dataset)
-    loaded.learn(5, reset_num_timesteps=False)
-    assert loaded.num_timesteps == 35
-
-
-def test_unbatched_and_float64_observations(small_point_dataset) -> None:
-    model = small_model(small_point_dataset)
-    obs = {k: v[0].astype(np.float64) for k, v in goal_obs(small_point_dataset, [0], [30]).items()}
-    action, state = model.predict(obs, deterministic=True)
-    assert action.shape == (2,) and action.dtype == np.float32
-    assert np.all(np.abs(action) <= 1.0)
-    assert state[0].shape == (1, model.policy.subgoal_dim)
-
+from sb3_nfhiql import NFHIQL
 
 def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_dataset) -> None:
     model = small_model(small_point_dataset, policy_kwargs=dict(subgoal_update_interval=3))
@@ -73,6 +24,7 @@ def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_datase
         obs = dict(obs, observation=small_point_dataset.observations[t * 7 : t * 7 + 2])
         _, state = model.predict(obs, state=state, episode_start=np.array([t == 0, t == 0]), deterministic=False)
         subgoals.append(state[0].copy())
+    assert state[0].shape == (2, model.policy.subgoal_dim)
     same = [np.array_equal(subgoals[t], subgoals[t - 1]) for t in range(1, 7)]
     # Planned at t = 0, 3, 6: held at t = 1, 2, 4, 5.
     assert same == [True, True, False, True, True, False]
@@ -84,16 +36,6 @@ def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_datase
     moved = dict(obs, desired_goal=obs["desired_goal"] + np.float32(0.1))
     _, moved_state = model.predict(moved, state=new_state, deterministic=False)
     assert moved_state[1].tolist() == [1, 1]
-
-
-def test_evaluate_policy_with_vec_env(small_point_dataset, tmp_path) -> None:
-    model = small_model(small_point_dataset)
-    model.learn(20)
-    model.save(tmp_path / "m")
-    loaded = NFHIQL.load(tmp_path / "m")
-    env = DummyVecEnv([lambda: PointGoalEnv(max_steps=20) for _ in range(4)])
-    rewards, lengths = evaluate_policy(loaded, env, n_eval_episodes=8, deterministic=True, return_episode_rewards=True)
-    assert len(rewards) == 8 and all(1 <= n <= 20 for n in lengths)
 
 
 def test_callbacks_inside_learn_without_env(small_point_dataset, tmp_path) -> None:
@@ -110,7 +52,7 @@ def test_callbacks_inside_learn_without_env(small_point_dataset, tmp_path) -> No
 
 @pytest.mark.parametrize("matmul_precision", [None, "medium"])
 def test_value_ranks_states_by_temporal_distance(matmul_precision) -> None:
-    """SPEC section 4: the value must really learn (the paper authors' code trains a constant V), also with
+    """docs/DESIGN.md: the value must really learn (the paper authors' code trains a constant V), also with
     bfloat16 matmuls (on CPUs without them, "medium" runs in float32)."""
     th.manual_seed(0)
     ds = point_dataset(num_episodes=40, length=101, seed=1)
@@ -141,34 +83,8 @@ def test_value_ranks_states_by_temporal_distance(matmul_precision) -> None:
     assert rho_euclid > 0.7, f"Spearman of V with minus the distance is {rho_euclid:.3f}"
     batch = model.sampler.sample(1024)
     _, info = model.compute_losses(batch)
-    assert float(info["low_adv_std"]) > 1e-3 and float(info["high_adv_std"]) > 1e-2
-    assert abs(float(info["low_weight_mean"]) - 1.0) > 1e-3 or float(info["low_ess"]) < 0.99
-
-
-def test_shape_mismatch_errors(small_point_dataset) -> None:
-    model = small_model(small_point_dataset)
-    with pytest.raises(ValueError, match=r"observation\['observation'\].*\(2,\).*\(3,\)"):
-        model.predict({"observation": np.zeros(3, np.float32), "desired_goal": np.zeros(2, np.float32)})
-    with pytest.raises(ValueError, match="desired_goal"):
-        model.predict({"observation": np.zeros(2, np.float32)})
-    other = point_dataset(num_episodes=2)
-    wide = type(other)(
-        np.concatenate([other.observations, other.observations[:, :1]], 1), other.actions,
-        np.concatenate([other.observations, other.observations[:, :1]], 1), other.terminals,
-    )
-    with pytest.raises(ValueError, match="observations.*expected width 2.*found 3"):
-        model.set_dataset(wide)
-    with pytest.raises(ValueError, match="Observation spaces do not match"):
-        model.set_env(_wide_env())
-
-
-def _wide_env():
-    from gymnasium import spaces
-
-    env = PointGoalEnv()
-    box = spaces.Box(-np.inf, np.inf, (3,), np.float32)
-    env.observation_space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
-    return env
+    assert float(info["low_actor/adv_std"]) > 1e-3 and float(info["high_actor/adv_std"]) > 1e-2
+    assert abs(float(info["low_actor/weight_mean"]) - 1.0) > 1e-3 or float(info["low_actor/ess"]) < 0.99
 
 
 @pytest.mark.parametrize(
@@ -177,7 +93,6 @@ def _wide_env():
         (dict(discount=1.5), "discount"),
         (dict(expectile=1.0), "expectile"),
         (dict(subgoal_steps=0), "subgoal_steps"),
-        (dict(batch_size=0), "batch_size"),
         (dict(value_p_curgoal=0.5), "value_p_curgoal"),
         (dict(tau=0.0), "tau"),
         (dict(subgoal_space="pixels"), "subgoal_space"),
@@ -187,12 +102,6 @@ def _wide_env():
 def test_bad_arguments_are_named(kwargs, field, small_point_dataset) -> None:
     with pytest.raises(ValueError, match=field):
         NFHIQL(dataset=small_point_dataset, **kwargs)
-
-
-def test_learn_without_dataset_is_a_clear_error() -> None:
-    model = NFHIQL(env=PointGoalEnv())
-    with pytest.raises(ValueError, match="dataset"):
-        model.learn(1)
 
 
 def test_policy_save_load_on_its_own(small_point_dataset, tmp_path) -> None:
@@ -258,7 +167,7 @@ def test_matmul_precision_applies_to_the_step_only(small_point_dataset, tmp_path
     model.learn(3)
     assert seen == ["medium"] * 3
     assert th.get_float32_matmul_precision() == before, "the model's precision must not leak out of learn"
-    model.compute_losses = compute_losses  # type: ignore[method-assign]
+    del model.compute_losses  # the class's method again: an instance attribute would be saved with the model
     model.save(tmp_path / "model.zip")
     assert NFHIQL.load(tmp_path / "model.zip").matmul_precision == "medium"
 
@@ -270,7 +179,7 @@ def test_bfloat16_matmuls_train_like_float32(small_point_dataset) -> None:
     for model in (full, reduced):
         model.policy.set_training_mode(True)
     full_info, reduced_info = full.train_step(), reduced.train_step()
-    for name in ("value_loss", "high_actor_loss", "low_actor_loss"):
+    for name in ("value/value_loss", "high_actor/actor_loss", "low_actor/actor_loss"):
         th.testing.assert_close(reduced_info[name], full_info[name], rtol=2e-2, atol=1e-2, msg=name)
 
 

@@ -14,11 +14,11 @@ import pytest
 import torch as th
 from conftest import PointGoalEnv
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
-from test_nfhiql import small_model
+from conftest import small_model
 
 import sb3_nfhiql
 from sb3_nfhiql import NFHIQL, load_dataset
-from sb3_nfhiql.common.offline_algorithm import CheckpointError, NonFiniteError
+from sb3_nfhiql.common.utils import CheckpointError, NonFiniteError
 
 
 def params_equal(a: NFHIQL, b: NFHIQL) -> bool:
@@ -105,7 +105,7 @@ KILL_SCRIPT = textwrap.dedent(
     import sys, time, zipfile
     sys.path.insert(0, {tests!r})
     from conftest import point_dataset
-    from test_nfhiql import small_model
+    from conftest import small_model
     model = small_model(point_dataset(num_episodes=4)).learn(3)
     model.save({path!r})
     print("saved", flush=True)
@@ -157,7 +157,7 @@ def test_truncated_or_corrupted_zip_is_a_clear_error(small_point_dataset, tmp_pa
 
 
 def test_load_with_mismatched_env_is_a_clear_error(small_point_dataset, tmp_path) -> None:
-    from test_nfhiql import _wide_env
+    from conftest import wide_goal_env as _wide_env
 
     small_model(small_point_dataset).save(tmp_path / "m.zip")
     with pytest.raises(ValueError, match="Observation spaces do not match"):
@@ -182,10 +182,10 @@ def test_awr_weights_stay_clipped_and_log_scales_bounded(small_point_dataset) ->
     model.learn(30)
     batch = model.sampler.sample(512)
     _, info = model.compute_losses(batch)
-    assert float(info["high_weight_mean"]) <= 100.0 and float(info["low_weight_mean"]) <= 100.0
-    assert float(info["high_weight_clipped"]) > 0.0, "alpha 1000 must push some weights to the clip"
+    assert float(info["high_actor/weight_mean"]) <= 100.0 and float(info["low_actor/weight_mean"]) <= 100.0
+    assert float(info["high_actor/weight_clipped"]) > 0.0, "alpha 1000 must push some weights to the clip"
     bound = 2.0  # the flows' default soft clamp of the log-scale
-    assert float(info["high_max_log_scale"]) <= bound + 1e-6 and float(info["low_max_log_scale"]) <= bound + 1e-6
+    assert float(info["high_actor/max_log_scale"]) <= bound + 1e-6 and float(info["low_actor/max_log_scale"]) <= bound + 1e-6
 
 
 def test_unknown_environment_is_named() -> None:
@@ -205,6 +205,8 @@ def test_zip_with_other_networks_gets_a_clear_error(small_point_dataset, tmp_pat
     with zipfile.ZipFile(tmp_path / "new.zip") as src, zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
         for item in src.infolist():
             content = src.read(item.filename)
+            if item.filename == "manifest.json":  # 0.1.0 wrote none
+                continue
             if item.filename == "data":
                 data = json.loads(content)
                 del data["package_version"]
@@ -216,6 +218,10 @@ def test_zip_with_other_networks_gets_a_clear_error(small_point_dataset, tmp_pat
                 th.save(state, buffer)
                 content = buffer.getvalue()
             dst.writestr(item, content)
-    with pytest.raises(CheckpointError, match=r"written by sb3-nfhiql 0.1.0 or earlier.*changed in 0.2.0"):
+    with pytest.raises(CheckpointError, match=r"no sb3-nfhiql manifest .written by sb3-nfhiql 0.1.0 or earlier"):
         NFHIQL.load(tmp_path / "old.zip")
+    with pytest.warns(UserWarning, match="allow_pickle"), pytest.raises(
+        CheckpointError, match=r"written by sb3-nfhiql 0.1.0 or earlier.*changed in 0.2.0"
+    ):
+        NFHIQL.load(tmp_path / "old.zip", allow_pickle=True)
     assert NFHIQL.load(tmp_path / "new.zip").package_version == sb3_nfhiql.__version__

@@ -1,5 +1,5 @@
 # HIQL hyperparameters, in rl-zoo's format (env-id keys merged over `default`; ENV@PRESET entries list only what
-# differs from ENV). Reference entries: OGBench's impls/agents/hiql.py (SPEC section 2): Gaussian actors, 3x512
+# differs from ENV). Reference entries: OGBench's impls/agents/hiql.py: Gaussian actors, 3x512
 # MLPs, fixed std 1. ENV@cpu: the same sizes as nfhiql.yml's CPU entries, so the two compare like for like.
 
 default:

@@ -1,9 +1,9 @@
 # NF-HIQL hyperparameters, in rl-zoo's format (env-id keys merged over `default`; ENV@PRESET entries
 # list only what differs from ENV).
-# Reference entries: OGBench's HIQL settings (impls/agents/hiql.py, SPEC section 2) with both actors replaced by
+# Reference entries: OGBench's HIQL settings (impls/agents/hiql.py) with both actors replaced by
 # conditional RealNVP flows (our defaults: 4 affine couplings of 2x256, chosen in benchmarks/RESULTS.md).
 # ENV@cpu: sized for a 2-core CPU (the main job `sb3-nfhiql train` uses pointmaze-medium-navigate-v0@cpu).
-# ENV@authors: the paper authors' own JAX settings (SPEC section 2, last paragraph), offered for comparison.
+# ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 
 default:
   n_timesteps: 1000000

@@ -1,4 +1,9 @@
-"""The goal-relabelling sampler: HIQL's batches, drawn by index from a :class:`GoalDataset` on the model's device."""
+"""The goal-relabelling samplers: batches drawn by index from a :class:`GoalDataset` on the model's device.
+
+Two families, as OGBench's ``GCDataset`` / ``HGCDataset``: :class:`GoalRelabelSampler` draws :class:`FlatBatch`
+(value goals and actor goals), :class:`HierarchicalRelabelSampler` extends it with the subgoal fields of
+:class:`HierarchicalBatch` from the same random draws.
+"""
 
 from __future__ import annotations
 
@@ -14,10 +19,9 @@ from sb3_nfhiql.common.dataset import GoalDataset
 
 @dataclasses.dataclass(frozen=True)
 class GoalSampling:
-    """Where goals come from (SPEC section 2; OGBench's HIQL defaults).
+    """Where goals come from (OGBench's defaults; docs/DESIGN.md, "Goal relabelling").
 
     :param discount: the geometric offset of trajectory goals has success probability ``1 - discount``
-    :param subgoal_steps: ``k``, how far ahead the subgoal lies
     :param value_p_curgoal: value goals: share of goals equal to the current state
     :param value_p_trajgoal: value goals: share drawn from the rest of the trajectory
     :param value_p_randomgoal: value goals: share drawn uniformly from the whole dataset
@@ -29,7 +33,6 @@ class GoalSampling:
     """
 
     discount: float = 0.99
-    subgoal_steps: int = 25
     value_p_curgoal: float = 0.2
     value_p_trajgoal: float = 0.5
     value_p_randomgoal: float = 0.3
@@ -42,8 +45,6 @@ class GoalSampling:
     def __post_init__(self) -> None:
         if not 0.0 < self.discount < 1.0:
             raise ValueError(f"discount: expected a value in (0, 1), found {self.discount}")
-        if not (isinstance(self.subgoal_steps, (int, np.integer)) and self.subgoal_steps >= 1):
-            raise ValueError(f"subgoal_steps: expected an integer >= 1, found {self.subgoal_steps!r}")
         for prefix in ("value", "actor"):
             probs = [getattr(self, f"{prefix}_p_{kind}goal") for kind in ("cur", "traj", "random")]
             if any(p < 0 for p in probs) or not math.isclose(sum(probs), 1.0, abs_tol=1e-6):
@@ -53,8 +54,23 @@ class GoalSampling:
                 )
 
 
-class GoalBatch(NamedTuple):
-    """One relabelled batch; every goal is in the dataset's goal space (``achieved_goal``)."""
+@dataclasses.dataclass(frozen=True)
+class HierarchicalGoalSampling(GoalSampling):
+    """:class:`GoalSampling` plus HIQL's subgoal horizon.
+
+    :param subgoal_steps: ``k``, how far ahead the subgoal lies
+    """
+
+    subgoal_steps: int = 25
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (isinstance(self.subgoal_steps, (int, np.integer)) and self.subgoal_steps >= 1):
+            raise ValueError(f"subgoal_steps: expected an integer >= 1, found {self.subgoal_steps!r}")
+
+
+class FlatBatch(NamedTuple):
+    """One relabelled batch of a flat algorithm; every goal is in the dataset's goal space (``achieved_goal``)."""
 
     observations: th.Tensor  # s_t
     next_observations: th.Tensor  # s_{t+1}
@@ -62,20 +78,36 @@ class GoalBatch(NamedTuple):
     value_goals: th.Tensor  # g for V(s, g)
     rewards: th.Tensor  # 0 where the value goal is s_t itself, else -1; shape (B,)
     masks: th.Tensor  # 0 at the goal, else 1; shape (B,)
+    actor_goals: th.Tensor  # g for the actor
+
+
+class HierarchicalBatch(NamedTuple):
+    """:class:`FlatBatch`'s fields (``actor_goals`` are the high-level policy's goals), then HIQL's subgoal fields."""
+
+    observations: th.Tensor
+    next_observations: th.Tensor
+    actions: th.Tensor
+    value_goals: th.Tensor
+    rewards: th.Tensor
+    masks: th.Tensor
+    actor_goals: th.Tensor  # g for the high-level policy
     low_actor_goals: th.Tensor  # goal view of s_{min(t + k, episode end)}
-    high_actor_goals: th.Tensor  # g for the high-level policy
     high_actor_targets: th.Tensor  # goal view of s_{min(t + k, goal index)}
     high_actor_target_observations: th.Tensor  # the full state at that index, for V(s_{t+k}, g)
 
+    @property
+    def high_actor_goals(self) -> th.Tensor:
+        return self.actor_goals
+
 
 class GoalRelabelSampler:
-    """Draws HIQL batches by index, never crossing an episode boundary.
+    """Draws flat batches by index, never crossing an episode boundary.
 
     Everything lives on ``device`` as tensors, and indices are drawn there with a seeded generator,
     so a batch costs a handful of gathers and no host round-trip.
 
     :param dataset: the trajectories
-    :param sampling: the goal mixture and subgoal settings
+    :param sampling: the goal mixture
     :param device: where the arrays and batches live
     :param seed: seed of the index generator
     """
@@ -142,35 +174,50 @@ class GoalRelabelSampler:
         idx = self._take(self.valid, self._randint(len(self.valid), batch_size))
         value_goal = self._goal_indices(idx, s.value_p_curgoal, s.value_p_trajgoal, s.value_geom_sample)
         actor_goal = self._goal_indices(idx, s.actor_p_curgoal, s.actor_p_trajgoal, s.actor_geom_sample)
-        final = self._take(self.final, idx)
-        ahead = idx + s.subgoal_steps
-        # A random actor goal may lie in another episode: then the subgoal target stays in this one.
-        same_episode = (actor_goal >= idx) & (actor_goal <= final)
-        high_target = th.where(same_episode, th.minimum(ahead, actor_goal), th.minimum(ahead, final))
-        return dict(
-            idx=idx,
-            value_goal=value_goal,
-            low_goal=th.minimum(ahead, final),
-            high_goal=actor_goal,
-            high_target=high_target,
+        return dict(idx=idx, value_goal=value_goal, actor_goal=actor_goal)
+
+    def _flat_fields(self, i: dict[str, th.Tensor]) -> tuple[th.Tensor, ...]:
+        idx, take = i["idx"], self._take
+        success = (idx == i["value_goal"]).to(th.float32)
+        return (
+            take(self.observations, idx),
+            take(self.observations, idx + 1),
+            take(self.actions, idx),
+            take(self.goals, i["value_goal"]),
+            success - 1.0,
+            1.0 - success,
+            take(self.goals, i["actor_goal"]),
         )
 
-    def sample(self, batch_size: int) -> GoalBatch:
+    def sample(self, batch_size: int) -> FlatBatch:
         """One batch of ``batch_size`` relabelled transitions."""
+        return FlatBatch(*self._flat_fields(self.sample_indices(batch_size)))
+
+
+class HierarchicalRelabelSampler(GoalRelabelSampler):
+    """Draws HIQL batches: the flat fields, plus the low-level goal ``s_{t+k}`` and the high-level target.
+
+    :param sampling: the goal mixture and ``subgoal_steps``
+    """
+
+    sampling: HierarchicalGoalSampling
+
+    def sample_indices(self, batch_size: int) -> dict[str, th.Tensor]:
+        i = super().sample_indices(batch_size)
+        idx, actor_goal = i["idx"], i["actor_goal"]
+        final = self._take(self.final, idx)
+        ahead = idx + self.sampling.subgoal_steps
+        # A random actor goal may lie in another episode: then the subgoal target stays in this one.
+        same_episode = (actor_goal >= idx) & (actor_goal <= final)
+        i["low_goal"] = th.minimum(ahead, final)
+        i["high_target"] = th.where(same_episode, th.minimum(ahead, actor_goal), th.minimum(ahead, final))
+        return i
+
+    def sample(self, batch_size: int) -> HierarchicalBatch:
         i = self.sample_indices(batch_size)
-        idx = i["idx"]
-        success = (idx == i["value_goal"]).to(th.float32)
         take = self._take
         targets = take(self.goals, i["high_target"])
-        return GoalBatch(
-            observations=take(self.observations, idx),
-            next_observations=take(self.observations, idx + 1),
-            actions=take(self.actions, idx),
-            value_goals=take(self.goals, i["value_goal"]),
-            rewards=success - 1.0,
-            masks=1.0 - success,
-            low_actor_goals=take(self.goals, i["low_goal"]),
-            high_actor_goals=take(self.goals, i["high_goal"]),
-            high_actor_targets=targets,
-            high_actor_target_observations=targets if self.goals is self.observations else take(self.observations, i["high_target"]),
+        target_observations = targets if self.goals is self.observations else take(self.observations, i["high_target"])
+        return HierarchicalBatch(
+            *self._flat_fields(i), take(self.goals, i["low_goal"]), targets, target_observations
         )

@@ -1,23 +1,29 @@
-"""Conditional RealNVP: ``x = f(u; c)``, ``u ~ N(0, I)``, exact ``log pi(x | c)`` (SPEC 8).
+"""Conditional RealNVP: ``x = f(u; c)``, ``u ~ N(0, I)``, exact ``log pi(x | c)`` (docs/DESIGN.md).
 
 The flow is a list of small bijections, each with one job, all sharing one interface:
 ``forward(u, features) -> (x, log|det dx/du|)`` (the sampling direction) and
 ``inverse(x, features) -> (u, log|det du/dx|)`` (the density direction).
 No transform looks at tensor values on the host (no ``.item()``, no ``nonzero()``), so nothing synchronises
 with a GPU; the coupling split is a fixed slice and permutations are index buffers.
+
+Each transform also exports itself for the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`), next to its
+``forward``: ``export(prefix, arrays, copy)`` writes its arrays under ``prefix`` and returns its JSON-able spec, or
+None where the runtime cannot run it (the policy then stays with PyTorch).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any, Optional
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
 from sb3_nfhiql.common.heads import ConditionalHead, standard_normal_log_prob
-from sb3_nfhiql.common.networks import mlp
+from sb3_nfhiql.common.networks import as_array, describes, export_mlp, mlp
 
 PERMUTATIONS = ("reverse", "random", "lu")
 
@@ -74,6 +80,21 @@ class AffineCoupling(nn.Module):
         shift, log_scale = self.shift_and_log_scale(kept, features)
         return torch.cat([kept, (rest - shift) * torch.exp(-log_scale)], -1), -log_scale.sum(-1)
 
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """The coupling's split, log-scale bound and net (arrays ``f"{prefix}.{i}.w"``, ``.b``) as a NumPy spec.
+
+        :param prefix: prefix of the array names
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
+        :return: the spec, or None if the net has a layer the runtime lacks or ``forward`` is not this class's
+        """
+        if not describes(self, AffineCoupling, "forward", "shift_and_log_scale"):
+            return None  # a subclass computes another coupling
+        net = export_mlp(self.net, prefix, arrays, copy)
+        if net is None:
+            return None
+        return {"type": "coupling", "split": self.split, "bound": self.log_scale_bound, "net": net}
+
 
 class Permutation(nn.Module):
     """Fixed reordering ``x = u[:, order]`` (volume preserving).
@@ -92,6 +113,19 @@ class Permutation(nn.Module):
     def inverse(self, x: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
         return x.index_select(-1, self.inverse_order), x.new_zeros(x.shape[0])
 
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """The order (``f"{prefix}.order"``) as a NumPy spec; the runtime turns the reversal into a view.
+
+        :param prefix: prefix of the array names
+        :param arrays: where the arrays are written
+        :param copy: copy the order, or view it
+        :return: the spec, or None if ``forward`` is not this class's
+        """
+        if not describes(self, Permutation, "forward"):
+            return None
+        arrays[prefix + ".order"] = as_array(self.order, copy)
+        return {"type": "permutation", "name": prefix}
+
 
 class LULinear(nn.Module):
     """Learned invertible mixing ``u = P L U x`` (Glow / the paper authors' blocks).
@@ -103,6 +137,10 @@ class LULinear(nn.Module):
     :param dim: dimension of ``x``
     :param order: the permutation ``P``: ``(P y)_i = y_{order[i]}``
     """
+
+    #: :meth:`export` writes an array derived from the parameters (a copy even with ``copy=False``): a NumPy
+    #: engine on views of the weights watches the parameters' versions to know when to export again.
+    export_derives_arrays = True
 
     def __init__(self, dim: int, order: Tensor) -> None:
         super().__init__()
@@ -130,6 +168,25 @@ class LULinear(nn.Module):
         u = (x @ (lower @ upper).T).index_select(-1, self.order)
         return u, self.log_diag.sum().expand(x.shape[0])
 
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """The mixing as one matrix ``f"{prefix}.m"``, always a derived copy (see :attr:`export_derives_arrays`).
+
+        ``forward``: ``x`` solves ``x (L U)^T = u[P^-1]``, i.e. ``x = u[:, P^-1] @ M`` with ``M = ((L U)^T)^-1``,
+        and ``u[:, P^-1] @ M = u @ M[P]``: one matrix product at run time, inverted in float64.
+
+        :param prefix: prefix of the array names
+        :param arrays: where the array is written
+        :param copy: ignored: the matrix is computed, never a view
+        :return: the spec, or None if ``forward`` is not this class's
+        """
+        if not describes(self, LULinear, "forward", "factors"):
+            return None
+        with torch.no_grad():
+            lower, upper = self.factors()
+            m = torch.linalg.inv((lower @ upper).T.double())[self.order].float()
+        arrays[prefix + ".m"] = m.cpu().numpy()
+        return {"type": "lu", "name": prefix}
+
 
 class TanhSquash(nn.Module):
     """``x = tanh(y)`` onto ``(-1, 1)``; the inverse clips to ``+-(1 - eps)`` so boundary targets stay finite.
@@ -149,6 +206,18 @@ class TanhSquash(nn.Module):
     def inverse(self, x: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
         x = x.clamp(-1.0 + self.eps, 1.0 - self.eps)
         return torch.atanh(x), -torch.log1p(-x.square()).sum(-1)
+
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """``tanh`` as a NumPy spec (no arrays).
+
+        :param prefix: unused (no arrays)
+        :param arrays: unused
+        :param copy: unused
+        :return: the spec, or None if ``forward`` is not this class's
+        """
+        if not describes(self, TanhSquash, "forward"):
+            return None
+        return {"type": "tanh"}
 
 
 class ConditionalRealNVP(ConditionalHead):
@@ -292,6 +361,29 @@ class ConditionalRealNVP(ConditionalHead):
 
     def _zero(self, context: Tensor) -> Tensor:
         return self.forward_transform(context.new_zeros(context.shape[0], self.dim), context)[0]
+
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """``f(0; c)`` as a NumPy spec: the context encoder (``f"{prefix}.enc.*"``) and each transform ``k``
+        (``f"{prefix}.t{k}.*"``), in order from ``u`` to ``x``.
+
+        :param prefix: prefix of the array names
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
+        :return: the spec, or None for a strategy other than "zero" or a part the runtime lacks
+        """
+        strategy = self._runtime_strategy(ConditionalRealNVP)
+        if strategy is None or not describes(self, ConditionalRealNVP, "forward_transform"):
+            return None
+        written: dict[str, np.ndarray] = {}
+        encoder = export_mlp(self.context_encoder, f"{prefix}.enc", written, copy)
+        transforms = []
+        for k, transform in enumerate(self.transforms):
+            export = getattr(transform, "export", None)  # a transform from elsewhere may have none
+            transforms.append(export(f"{prefix}.t{k}", written, copy) if export is not None else None)
+        if encoder is None or any(t is None for t in transforms):
+            return None
+        arrays.update(written)
+        return {"type": "flow", "strategy": strategy, "dim": self.dim, "encoder": encoder, "transforms": transforms}
 
     def max_log_scale(self) -> Tensor:
         """Largest ``|log-scale|`` of the couplings in the last pass (and of the LU diagonals), detached."""

@@ -11,11 +11,14 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from typing import Any, Optional
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
-from sb3_nfhiql.common.networks import mlp, reference_init_
+from sb3_nfhiql.common.networks import describes, export_mlp, mlp, reference_init_
+from sb3_nfhiql.common.runtime import RUNTIME_STRATEGIES
 
 DETERMINISTIC_STRATEGIES = ("zero", "best_of_n", "temperature")
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -35,7 +38,8 @@ class ConditionalHead(nn.Module, ABC):
     :param dim: dimension of ``x``
     :param context_dim: dimension of the context
     :param noise_std: std of the Gaussian noise added to the targets in ``log_prob`` in training mode.
-        It keeps a density from collapsing onto degenerate targets (phi on a sphere, actions at +-1), SPEC 8.
+        It keeps a density from collapsing onto degenerate targets (phi on a sphere, actions at +-1):
+        docs/DESIGN.md, "Target noise".
     :param deterministic_strategy: default of :meth:`deterministic`: "zero", "best_of_n" or "temperature"
     :param n_samples: number of candidates of "best_of_n"
     :param best_of_n_temperature: temperature the "best_of_n" candidates are drawn at
@@ -141,6 +145,29 @@ class ConditionalHead(nn.Module, ABC):
         best = log_p.argmax(0)  # [B]
         return x.gather(0, best.view(1, -1, 1).expand(1, -1, self.dim)).squeeze(0)
 
+    # --- the NumPy runtime ---------------------------------------------------------------------------------------
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """The NumPy spec of :meth:`deterministic` (its arrays written into ``arrays`` under ``prefix``), or None:
+        this head has no NumPy pass and predicts with PyTorch. Concrete heads that have one override this.
+
+        :param prefix: prefix of the array names
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
+        """
+        return None
+
+    def _runtime_strategy(self, cls: type) -> Optional[str]:
+        """The deterministic strategy, for a head spec, where the runtime has it and ``cls`` still owns the
+        methods that the export describes; else None.
+
+        :param cls: the class whose ``export`` is running
+        """
+        if self.deterministic_strategy not in RUNTIME_STRATEGIES:
+            return None
+        if not describes(self, ConditionalHead, "deterministic") or not describes(self, cls, "_zero"):
+            return None  # a subclass changed the deterministic output: the export would describe the old one
+        return self.deterministic_strategy
+
     def entropy(self, context: Tensor, n_samples: int = 16) -> Tensor:
         """Monte-Carlo entropy ``-E_{x ~ pi(.|c)}[log pi(x | c)]`` per row, ``[B]`` (differentiable).
 
@@ -236,6 +263,25 @@ class DiagGaussianHead(ConditionalHead):
 
     def _zero(self, context: Tensor) -> Tensor:
         return self.mean_layer(self.trunk(context))
+
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """The mean ``mean_layer(trunk(c))`` as a NumPy spec (``"strategy": "zero"``), or None for another
+        strategy or a layer the runtime lacks.
+
+        :param prefix: prefix of the array names (``.trunk.*``, ``.mean.*``)
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
+        """
+        strategy = self._runtime_strategy(DiagGaussianHead)
+        if strategy is None:
+            return None
+        written: dict[str, np.ndarray] = {}
+        trunk = export_mlp(self.trunk, f"{prefix}.trunk", written, copy)
+        mean = export_mlp(self.mean_layer, f"{prefix}.mean", written, copy)
+        if trunk is None or mean is None:
+            return None
+        arrays.update(written)
+        return {"type": "gaussian", "strategy": strategy, "trunk": trunk, "mean": mean}
 
     def max_log_scale(self) -> Tensor:
         """Largest ``|log std|``: of the parameter/constant, or of the last forward pass when state-dependent."""

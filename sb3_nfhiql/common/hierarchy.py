@@ -1,5 +1,6 @@
-"""The hierarchical control loop of ``predict``, in NumPy alone: shared by the PyTorch policy and the exported
-NumPy policy (:mod:`sb3_nfhiql.deploy`), so both re-plan subgoals by the same rule."""
+"""The hierarchical control loop of ``predict``, in NumPy alone: shared by the PyTorch policy and the NumPy
+runtime (:mod:`sb3_nfhiql.common.runtime`), so both re-plan subgoals by the same rule. No torch import: the
+runtime runs on boards without it."""
 
 from __future__ import annotations
 

@@ -1,12 +1,15 @@
 """The losses, written as the paper's equations. Every tensor that enters them is shape ``(B,)`` or ``(heads, B)``.
 
 A ``(B, 1)`` value against ``(B,)`` rewards would broadcast the TD target to ``(B, B)`` and collapse ``V`` to a
-constant (SPEC section 4), so each function checks the shapes it is given.
+constant (docs/DESIGN.md), so each function checks the shapes it is given.
 """
 
 from __future__ import annotations
 
 import torch as th
+
+#: detached tensors to log, by name
+Info = dict[str, th.Tensor]
 
 
 def _check_rows(name: str, x: th.Tensor, batch: int) -> None:
@@ -76,3 +79,8 @@ def weight_stats(weights: th.Tensor, max_weight: float) -> dict[str, th.Tensor]:
         "weight_clipped": (weights >= max_weight).to(weights.dtype).mean(),
         "ess": weights.sum().square() / (weights.numel() * weights.square().sum()),
     }
+
+
+def prefixed(prefix: str, info: Info) -> Info:
+    """``{"prefix/key": value}``: one log section per loss, as OGBench logs them."""
+    return {f"{prefix}/{key}": value for key, value in info.items()}

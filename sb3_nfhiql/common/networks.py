@@ -1,10 +1,18 @@
-"""MLPs shared by the algorithms: a plain MLP, an ensemble evaluated as one batched network, HIQL's goal_rep."""
+"""MLPs shared by the algorithms: a plain MLP, an ensemble evaluated as one batched network, HIQL's goal_rep.
+
+Each network also exports itself for the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`): :func:`export_mlp`
+beside :func:`mlp`, :meth:`EnsembleMLP.export` beside its ``forward``. An export writes the layer's arrays into a
+dict under names built from ``prefix`` and returns its JSON-able spec, or None where the runtime has no such
+layer (the caller then stays with PyTorch).
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any, Optional
 
+import numpy as np
 import torch as th
 from torch import nn
 from torch.nn import functional as F
@@ -64,6 +72,67 @@ def mlp(
     return nn.Sequential(*layers)
 
 
+def as_array(t: th.Tensor, copy: bool) -> np.ndarray:
+    """A NumPy copy of a tensor, or (``copy=False``, CPU tensors) a view that sees its in-place updates.
+
+    :param t: the tensor
+    :param copy: copy it (an export), or view it
+    """
+    a = t.detach().cpu().numpy()
+    return a.copy() if copy else a
+
+
+def describes(obj: Any, cls: type, *names: str) -> bool:
+    """Whether ``type(obj)`` still runs ``cls``'s own methods ``names``: an export written for ``cls`` describes
+    those methods, and would be stale for a subclass that overrides one of them.
+
+    :param obj: the module or policy being exported
+    :param cls: the class whose methods the export was written for
+    :param names: the method names the export describes
+    """
+    return all(getattr(type(obj), name) is getattr(cls, name) for name in names)
+
+
+def export_mlp(
+    seq: nn.Module, prefix: str, arrays: dict[str, np.ndarray], copy: bool
+) -> Optional[list[dict[str, Any]]]:
+    """The NumPy spec of an MLP (an ``nn.Sequential`` of, or one, Linear / LayerNorm / exact GELU / Identity).
+
+    A Linear stores its weight transposed (``.w``, ``[fan_in, fan_out]``: BLAS reads the transposed view as it
+    is) and its bias (``.b``); a LayerNorm its weight and bias; GELU and Identity store nothing.
+
+    :param seq: the network
+    :param prefix: the arrays of layer ``i`` are named ``f"{prefix}.{i}.w"`` and ``f"{prefix}.{i}.b"``
+    :param arrays: where the arrays are written
+    :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
+    :return: one dict per layer, or None if a layer has no NumPy pass
+    """
+    layers: list[dict[str, Any]] = []
+    modules = list(seq) if isinstance(seq, nn.Sequential) else [seq]
+    written: dict[str, np.ndarray] = {}
+    for i, layer in enumerate(modules):
+        name = f"{prefix}.{i}"
+        if type(layer) is nn.Linear and layer.bias is not None:
+            weight = as_array(layer.weight, copy=False).T  # the transposed view; copied only for an export
+            written[name + ".w"] = weight.copy() if copy else weight
+            written[name + ".b"] = as_array(layer.bias, copy)
+            layers.append({"type": "linear", "name": name})
+        elif type(layer) is nn.LayerNorm and layer.elementwise_affine and layer.bias is not None:
+            if len(layer.normalized_shape) != 1:
+                return None
+            written[name + ".w"] = as_array(layer.weight, copy)
+            written[name + ".b"] = as_array(layer.bias, copy)
+            layers.append({"type": "layer_norm", "name": name, "eps": layer.eps})
+        elif type(layer) is nn.GELU and layer.approximate == "none":
+            layers.append({"type": "gelu"})
+        elif type(layer) is nn.Identity:
+            continue
+        else:  # another activation, a subclass with its own forward, ...: PyTorch only
+            return None
+    arrays.update(written)  # nothing is written for a network that has no NumPy pass
+    return layers
+
+
 class EnsembleMLP(nn.Module):
     """``n`` independent MLPs with stacked weights (one parameter per layer, ``[n, fan_in, fan_out]``).
 
@@ -120,6 +189,28 @@ class EnsembleMLP(nn.Module):
                         for m, h in enumerate(hs)
                     ]
         return th.stack(hs)
+
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+        """The NumPy spec of the ensemble: per layer ``i`` the members' stacked weights ``f"{prefix}.{i}.w"``
+        (``[n, fan_in, fan_out]``), biases ``.b`` (``[n, 1, fan_out]``) and, with LayerNorm, ``.ln_w`` / ``.ln_b``
+        (``[n, 1, fan_out]``); GELU after every hidden layer, then the LayerNorm (eps 1e-5, ``F.layer_norm``'s).
+
+        :param prefix: prefix of the array names
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
+        :return: the spec, or None if ``forward`` is not this class's
+        """
+        if not describes(self, EnsembleMLP, "forward"):
+            return None  # a subclass computes something else
+        for i in range(len(self.weights)):
+            name = f"{prefix}.{i}"
+            arrays[name + ".w"] = as_array(self.weights[i], copy)
+            arrays[name + ".b"] = as_array(self.biases[i], copy)
+            if self.layer_norm and i < len(self.ln_weights):
+                arrays[name + ".ln_w"] = as_array(self.ln_weights[i], copy)
+                arrays[name + ".ln_b"] = as_array(self.ln_biases[i], copy)
+        return {"type": "ensemble", "name": prefix, "n": self.n, "depth": len(self.weights),
+                "layer_norm": self.layer_norm, "eps": 1e-5}
 
 
 class GoalRep(nn.Module):

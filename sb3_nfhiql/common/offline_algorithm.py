@@ -14,24 +14,33 @@ import time
 import warnings
 import zipfile
 from collections import deque
-from collections.abc import Iterator
-from contextlib import contextmanager
-from typing import Any, Optional, TypeVar, Union
+from typing import Any, ClassVar, Optional, TypeVar, Union
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common import utils
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_nfhiql.common import allocator
+from sb3_nfhiql.common import allocator, sources
 from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.networks import polyak_update
+from sb3_nfhiql.common import save_util
+from sb3_nfhiql.common.utils import (
+    CheckpointError,
+    DatasetOnlyEnv,
+    GradientStepProgressBar,
+    NonFiniteError,
+    check_matmul_precision,
+    float32_matmul_precision,
+    foreign_library,
+    load_source,
+    written_by,
+)
 from sb3_nfhiql.version import __version__
 
 SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
@@ -43,96 +52,6 @@ SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
 COMPILE_MIN_STEPS = 20_000
 # batch_size x the widest layer, in elements, up to which the CPU compiles by default.
 COMPILE_MAX_CPU_ACTIVATION = 2**17
-
-# torch.set_float32_matmul_precision's levels. "medium" lets float32 matmuls run in bfloat16 inside (AMX or
-# AVX512-BF16 CPUs, CUDA), "high" in TF32 (CUDA): weights and activations stay float32, as with TF32 on a GPU.
-MATMUL_PRECISIONS = ("highest", "high", "medium")
-
-
-def _written_by(path: Any) -> str:
-    """The sb3-nfhiql version recorded in a model zip ("0.1.0 or earlier" when none is)."""
-    try:
-        with zipfile.ZipFile(path) as zf:
-            version = json.loads(zf.read("data")).get("package_version")
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
-        version = None
-    return f"sb3-nfhiql {version}" if isinstance(version, str) else "sb3-nfhiql 0.1.0 or earlier"
-
-
-class NonFiniteError(FloatingPointError):
-    """A loss or a parameter became NaN or inf during training."""
-
-
-class CheckpointError(ValueError):
-    """A saved model that cannot be read (truncated, corrupted or not a model zip)."""
-
-
-class GradientStepProgressBar(ProgressBarCallback):
-    """SB3's progress bar, counting one gradient step per call (its own counts ``n_envs`` env steps)."""
-
-    def _on_step(self) -> bool:
-        self.pbar.update(1)
-        return True
-
-
-def check_matmul_precision(matmul_precision: Optional[str]) -> None:
-    if matmul_precision is not None and matmul_precision not in MATMUL_PRECISIONS:
-        raise ValueError(f"matmul_precision: expected None or one of {MATMUL_PRECISIONS}, found {matmul_precision!r}")
-
-
-@contextmanager
-def float32_matmul_precision(precision: Optional[str]) -> Iterator[None]:
-    """Run a block with torch's float32 matmul precision set to ``precision`` (None: leave it), then restore it,
-    so that a model's setting never leaks into the user's other torch code."""
-    if precision is None:
-        yield
-        return
-    previous = th.get_float32_matmul_precision()
-    th.set_float32_matmul_precision(precision)
-    try:
-        yield
-    finally:
-        th.set_float32_matmul_precision(previous)
-
-
-def check_open_unit(**values: float) -> None:
-    """A ValueError naming the first argument outside (0, 1)."""
-    for name, value in values.items():
-        if not 0.0 < value < 1.0:
-            raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
-
-
-def check_non_negative(**values: float) -> None:
-    """A ValueError naming the first argument below 0 (or NaN)."""
-    for name, value in values.items():
-        if not value >= 0.0:
-            raise ValueError(f"{name}: expected a value >= 0, found {value!r}")
-
-
-class DatasetOnlyEnv(gym.Env):
-    """Stands in for the missing simulator: it has the model's spaces and refuses to be stepped.
-
-    SB3's callbacks (EvalCallback, StopTrainingOnMaxEpisodes, ...) read ``model.get_env()`` for its type and
-    ``num_envs``; an offline model trained from a dataset alone hands them this, wrapped in a DummyVecEnv.
-    """
-
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
-        self.observation_space, self.action_space = observation_space, action_space
-
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> Any:
-        raise RuntimeError("this model trains from a dataset and has no environment: pass env=... or use set_env()")
-
-    def step(self, action: Any) -> Any:
-        return self.reset()
-
-
-def resolve_dataset(dataset: Union[str, os.PathLike, GoalDataset, None], **kwargs: Any) -> Optional[GoalDataset]:
-    if dataset is None or isinstance(dataset, GoalDataset):
-        return dataset
-    from sb3_nfhiql.common.loaders import load_dataset
-
-    return load_dataset(dataset, **kwargs)
-
 
 class OfflineGoalAlgorithm(BaseAlgorithm):
     """Base class: an SB3 algorithm trained from a :class:`GoalDataset`, one timestep = one gradient step.
@@ -163,6 +82,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     :param seed: seed of torch, numpy and the sampler
     """
 
+    #: draws the batches :meth:`compute_losses` reads (flat by default; hierarchical algorithms set theirs)
+    sampler_class: ClassVar[type[GoalRelabelSampler]] = GoalRelabelSampler
+
     def __init__(
         self,
         policy: Union[str, type],
@@ -188,9 +110,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm: expected None or a value > 0, found {max_grad_norm!r}")
         if isinstance(env, str):
-            from sb3_nfhiql.envs import make_goal_env
-
-            env = make_goal_env(env)
+            env = sources.make_env(env)
         super().__init__(
             policy,
             env,
@@ -217,7 +137,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.dataset_kwargs = dict(dataset_kwargs or {})
         # Kept so that a loaded model can reload the same data by name; the data itself is never pickled.
         self.dataset_source = None if dataset is None or isinstance(dataset, GoalDataset) else os.fspath(dataset)
-        self.dataset = resolve_dataset(dataset, **self.dataset_kwargs)
+        self.dataset = self._resolve_dataset(dataset, **self.dataset_kwargs)
         self.sampler: Optional[GoalRelabelSampler] = None
         if self.env is None:
             if self.dataset is None:
@@ -241,16 +161,24 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     def _policy_args(self) -> dict[str, Any]:
         return dict(self.policy_kwargs)
 
+    @staticmethod
+    def _resolve_dataset(dataset: Union[str, os.PathLike, GoalDataset, None], **kwargs: Any) -> Optional[GoalDataset]:
+        """A :class:`GoalDataset` as it is; a name or a path read by the installed loader (:mod:`.sources`)."""
+        if dataset is None or isinstance(dataset, GoalDataset):
+            return dataset
+        return sources.load_dataset(dataset, **kwargs)
+
     def set_dataset(self, dataset: Union[str, os.PathLike, GoalDataset], **kwargs: Any) -> None:
         """Attach the training data (checked against the model's spaces) and build the sampler on the model's device."""
-        dataset = resolve_dataset(dataset, **(kwargs or self.dataset_kwargs))
+        dataset = self._resolve_dataset(dataset, **(kwargs or self.dataset_kwargs))
         assert dataset is not None
         self.check_dataset(dataset)
         self.dataset = dataset
         if self.num_timesteps == 0:
             # A trained model keeps the statistics it was trained with (they are part of its input scaling).
             self.policy.set_statistics(dataset)
-        self.sampler = GoalRelabelSampler(dataset, self.sampling, self.device, seed=0 if self.seed is None else self.seed)
+        seed = 0 if self.seed is None else self.seed
+        self.sampler = self.sampler_class(dataset, self.sampling, self.device, seed=seed)
         self._restore_rng()
 
     def _restore_rng(self) -> None:
@@ -451,25 +379,31 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
 
     # ---- saving -----------------------------------------------------------------------------------------
     def save(self, path: Union[str, pathlib.Path, io.BufferedIOBase], exclude: Optional[list[str]] = None, include: Optional[list[str]] = None) -> None:  # type: ignore[override]
-        """SB3's zip, written to a temporary file in the same folder and renamed: a crash mid-save keeps the old one.
-        A model with non-finite parameters is refused rather than written over a good one."""
+        """SB3's zip plus a plain-data manifest (:mod:`sb3_nfhiql.common.save_util`), so that :meth:`load` needs no
+        unpickling. A path is written to a temporary file in the same folder and renamed: a crash mid-save keeps the
+        old one. A model with non-finite parameters is refused rather than written over a good one."""
         bad = [n for n, p in self.policy.named_parameters() if not bool(th.isfinite(p).all())]
         if bad:
             raise NonFiniteError(f"refusing to save: parameters {bad[:3]} are non-finite")
         if self.sampler is not None:
             self.sampler_rng_state = self.sampler.generator.get_state()
         self.torch_rng_state = th.get_rng_state()
+        buffer = io.BytesIO()
+        super().save(buffer, exclude, include)  # type: ignore[arg-type]
+        with zipfile.ZipFile(buffer, "a") as zf:
+            manifest = save_util.build_manifest(self, zf.read("data"), type(self).__name__)
+            zf.writestr(save_util.MANIFEST_NAME, json.dumps(manifest, indent=1))
         if not isinstance(path, (str, os.PathLike)):
-            return super().save(path, exclude, include)
+            path.write(buffer.getvalue())
+            return
         path = pathlib.Path(path)
         if path.suffix != ".zip":
             path = path.with_suffix(".zip")
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".zip.tmp", dir=path.parent)
-        os.close(fd)
         try:
-            with open(tmp, "wb") as f:
-                super().save(f, exclude, include)  # type: ignore[arg-type]
+            with os.fdopen(fd, "wb") as f:
+                f.write(buffer.getvalue())
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)
@@ -478,37 +412,73 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                 os.unlink(tmp)
 
     @classmethod
-    def load(cls, path: Any, env: Optional[GymEnv] = None, device: Union[th.device, str] = "auto", **kwargs: Any):  # type: ignore[override]
-        """SB3's load, with a clear error for a file that is not a readable model zip."""
-        if isinstance(path, (str, os.PathLike)):
-            p = pathlib.Path(path)
-            if not p.exists() and p.with_suffix(".zip").exists():
-                p = p.with_suffix(".zip")
-            if not p.exists():
-                raise FileNotFoundError(f"path: expected an existing model zip, found no file at {os.fspath(path)!r}")
-            try:
-                with zipfile.ZipFile(p) as zf:
-                    broken = zf.testzip()
-                    names = set(zf.namelist())
-            except zipfile.BadZipFile as e:
-                raise CheckpointError(f"path {str(p)!r}: expected an SB3 model zip, found a truncated or corrupted file ({e})") from e
-            if broken is not None or not {"data", "policy.pth"} <= names:
-                raise CheckpointError(
-                    f"path {str(p)!r}: expected an SB3 model zip with 'data' and 'policy.pth', found "
-                    f"{'a corrupted member ' + repr(broken) if broken else sorted(names)}"
+    def load(  # type: ignore[override]
+        cls,
+        path: Any,
+        env: Optional[GymEnv] = None,
+        device: Union[th.device, str] = "auto",
+        custom_objects: Optional[dict[str, Any]] = None,
+        allow_pickle: bool = False,
+        **kwargs: Any,
+    ):
+        """Load a model zip without unpickling anything: every entry SB3 would unpickle is rebuilt from the zip's
+        plain-data manifest. A zip without one (sb3-nfhiql 0.3.0 or earlier, another SB3 library) is refused unless
+        ``allow_pickle=True``.
+
+        :param path: the zip (or a file object)
+        :param env: the env to attach (its spaces must match the model's)
+        :param device: where to put the networks
+        :param custom_objects: values that replace saved entries, as in SB3
+        :param allow_pickle: load a zip without a manifest through SB3's unpickling. Unpickling runs code chosen by
+            whoever wrote the file: only for files from a source you trust
+        :param kwargs: attributes to set on the model (``dataset=...`` attaches training data)
+        """
+        label, source = load_source(path)
+        with zipfile.ZipFile(source) as zf:
+            manifest = save_util.read_manifest(zf)
+            written = written_by(zf)
+            if manifest is None:
+                if not allow_pickle:
+                    raise CheckpointError(
+                        f"path {label!r}: this zip has no sb3-nfhiql manifest ({written}); loading it would unpickle "
+                        "its metadata, which can run arbitrary code. If you trust its source, load it with "
+                        f"{cls.__name__}.load(path, allow_pickle=True) (command line: --allow-pickle), then save it "
+                        "again to get a file that loads safely"
+                    )
+                foreign = foreign_library(zf)
+                if foreign:
+                    raise CheckpointError(
+                        f"path {label!r}: this file holds a model of another library (its policy class comes from "
+                        f"{foreign}); load it with that library's load"
+                    )
+                warnings.warn(
+                    f"{label}: loading with allow_pickle=True unpickles the file's metadata; this runs any code it "
+                    "holds: do this only for files from a source you trust",
+                    stacklevel=2,
                 )
-            path = p
+            else:
+                if manifest.get("algorithm") != cls.__name__:
+                    raise CheckpointError(
+                        f"path {label!r}: this file holds a {manifest.get('algorithm')} model; load it with "
+                        f"{manifest.get('algorithm')}.load, not {cls.__name__}.load"
+                    )
+                custom_objects = save_util.safe_custom_objects(label, zf, manifest, cls.policy_aliases, custom_objects)
+        source.seek(0)
         try:
-            model = super().load(path, env=env, device=device, **kwargs)
+            model = super().load(source, env=env, device=device, custom_objects=custom_objects, **kwargs)
         except RuntimeError as e:
             if "state_dict" not in str(e):
                 raise
-            written_by = _written_by(path)
             raise CheckpointError(
-                f"path {str(path)!r}: expected the networks of sb3-nfhiql {__version__}, found a zip written by "
-                f"{written_by} whose parameters do not match ({str(e).splitlines()[0]}). The layer order and "
+                f"path {label!r}: expected the networks of sb3-nfhiql {__version__}, found a zip written by "
+                f"{written} whose parameters do not match ({str(e).splitlines()[0]}). The layer order and "
                 "initialisation changed in 0.2.0 (CHANGELOG.md): retrain, or load it with the version that wrote it."
             ) from e
+        if manifest is None and not isinstance(model.policy, tuple(cls.policy_aliases.values())):
+            raise CheckpointError(
+                f"path {label!r}: expected a policy of {cls.__name__} ({', '.join(c.__name__ for c in cls.policy_aliases.values())}), "
+                f"found {type(model.policy).__name__}; load the file with the algorithm that wrote it"
+            )
         model.package_version = __version__  # its networks loaded into this version's: a re-save is this version's
         model._restore_rng()  # when the dataset came in through kwargs, the sampler exists already
         return model

@@ -1,9 +1,10 @@
-"""What every goal-conditioned policy of the package shares: Dict goal spaces, dataset statistics as buffers,
-input scaling, batching of ``predict`` inputs, head construction and the optimiser."""
+"""What every goal-conditioned policy of the package shares (Dict goal spaces, dataset statistics as buffers,
+input scaling, batching of ``predict`` inputs, head construction, the optimiser) and the flat actor policy that
+the flat algorithms (GCBC, GCIQL, NF-GCIQL) build on."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Optional, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 import torch as th
@@ -16,9 +17,11 @@ from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.flows import ConditionalRealNVP
 from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
 from sb3_nfhiql.common.hierarchy import as_goal_batch
+from sb3_nfhiql.common.networks import as_array, describes
+from sb3_nfhiql.common.runtime import FORMAT_VERSION, NumpyPolicy
 
-if TYPE_CHECKING:
-    from sb3_nfhiql.deploy import NumpyPolicy
+#: What a NumPy spec holds: the JSON-able spec and its named arrays.
+NumpySpec = tuple[dict[str, Any], dict[str, np.ndarray]]
 
 ACTOR_HEADS = ("flow", "gaussian")
 
@@ -70,8 +73,8 @@ class GoalConditionedPolicy(BasePolicy):
     :param optimizer_kwargs: its arguments
     """
 
-    #: ``predict(..., deterministic=True)`` on the CPU runs the NumPy forward pass of :mod:`sb3_nfhiql.deploy` on
-    #: views of the weights: for one observation, per-operator overhead is most of PyTorch's time
+    #: ``predict(..., deterministic=True)`` on the CPU runs the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`)
+    #: on views of the weights: for one observation, per-operator overhead is most of PyTorch's time
     #: (benchmarks/RESULTS.md). Set False on an instance to predict with PyTorch.
     numpy_predict: bool = True
 
@@ -160,8 +163,69 @@ class GoalConditionedPolicy(BasePolicy):
             return head.deterministic(context)
         return head.sample(context, temperature=self.temperature)
 
+    # ---- the NumPy spec: the deterministic policy as data, for the NumPy runtime ----------------------------
+    def numpy_spec(self, copy: bool = True, *, missing: Optional[list[str]] = None) -> Optional[NumpySpec]:
+        """The deterministic policy as a JSON-able spec and its arrays (the format of
+        :mod:`sb3_nfhiql.common.runtime`), or None where a part has no NumPy pass (PyTorch then predicts).
+
+        This class exports what every policy shares (input scaling, action bounds, dims) and the actors through
+        :meth:`_numpy_actors`; a subclass may override either to export its own.
+
+        :param copy: copy the weights (an export), or view them (CPU only: the arrays follow in-place updates)
+        :param missing: where given, the parts without a NumPy pass are appended to it (for error messages)
+        """
+        missing = [] if missing is None else missing
+        if not describes(self, GoalConditionedPolicy, "scale_obs", "scale_goal", "clip_actions", "_sample"):
+            # the spec states this class's scaling, clip and head call: a subclass changed one of them
+            missing.append(f"{type(self).__name__} overrides scale_obs, scale_goal, clip_actions or _sample")
+            return None
+        arrays = {
+            name: as_array(getattr(self, name), copy)
+            for name in ("obs_mean", "obs_std", "goal_mean", "goal_std", "action_low", "action_high")
+        }
+        actors = self._numpy_actors(arrays, copy, missing)
+        if actors is None:
+            return None
+        spec = dict(actors, version=FORMAT_VERSION, obs_dim=self.obs_dim, goal_dim=self.goal_dim,
+                    action_dim=self.action_dim)
+        return spec, arrays
+
+    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> Optional[dict[str, Any]]:
+        """The spec entries of the actors (``kind``, contexts, heads), their arrays written into ``arrays``; None
+        here: a policy that does not describe its actors predicts with PyTorch.
+
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them
+        :param missing: where the parts without a NumPy pass are appended
+        """
+        missing.append(f"{type(self).__name__} does not export its actors")
+        return None
+
+    def _export_head(
+        self, name: str, prefix: str, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]
+    ) -> Optional[dict[str, Any]]:
+        """The spec of the head ``self.<name>``, or None, noted in ``missing``.
+
+        :param name: attribute of the head
+        :param prefix: prefix of its array names
+        :param arrays: where the arrays are written
+        :param copy: copy the weights, or view them
+        :param missing: where a head without a NumPy pass is noted
+        """
+        head = getattr(self, name)
+        spec = head.export(prefix, arrays, copy)
+        if spec is None:
+            strategy = getattr(head, "deterministic_strategy", None)
+            missing.append(f"{name} ({type(head).__name__}, deterministic_strategy={strategy!r})")
+        return spec
+
+    def numpy_sources(self) -> list[th.Tensor]:
+        """The tensors that the derived arrays of ``numpy_spec(copy=False)`` (LU matrices) are computed from: an
+        engine on views of the weights is rebuilt when one of them changes in place."""
+        return [t for m in self.modules() if getattr(m, "export_derives_arrays", False) for t in m.parameters()]
+
     # ---- the NumPy forward pass of deterministic CPU predict ---------------------------------------------
-    def _numpy_policy(self, deterministic: bool, rows: int = 1) -> Optional["NumpyPolicy"]:
+    def _numpy_policy(self, deterministic: bool, rows: int = 1) -> Optional[NumpyPolicy]:
         """The cached NumPy policy on views of the weights, or None where PyTorch must predict (stochastic
         actions, another device, a head or layer the NumPy pass does not have, batches too large for it)."""
         if not (deterministic and self.numpy_predict):
@@ -176,16 +240,15 @@ class GoalConditionedPolicy(BasePolicy):
             return None
         return engine
 
-    def _build_numpy_policy(self) -> Union["NumpyPolicy", bool]:
+    def _build_numpy_policy(self) -> Union[NumpyPolicy, bool]:
         if self.device.type != "cpu":
             return False
-        from sb3_nfhiql.deploy import NumpyPolicy
-
+        exported = self.numpy_spec(copy=False)
+        if exported is None:
+            return False
         try:
-            if any(head.deterministic_strategy != "zero" for head in self.flow_heads()):
-                raise ValueError("only the 'zero' deterministic strategy has a NumPy pass")
-            return NumpyPolicy.from_policy(self)
-        except ValueError:
+            return NumpyPolicy.from_spec(*exported, sources=self.numpy_sources())
+        except ValueError:  # a subclass's own spec that this runtime cannot run
             return False
 
     def _drop_numpy_policy(self) -> None:
@@ -226,4 +289,106 @@ class GoalConditionedPolicy(BasePolicy):
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
         )
+        return data
+
+
+class FlatGoalPolicy(GoalConditionedPolicy):
+    """A flat goal-conditioned actor ``pi(a | s, g)`` on the context ``[s; g]`` (Gaussian by default).
+
+    :param observation_space: Dict with ``observation`` and ``desired_goal`` (and optionally ``achieved_goal``)
+    :param action_space: Box action space
+    :param lr_schedule: learning-rate schedule of the single Adam optimiser
+    :param actor_head: ``"gaussian"`` (3x512 MLP, fixed std 1) or ``"flow"`` (conditional RealNVP)
+    :param actor_kwargs: constructor arguments of the head
+    :param temperature: temperature of stochastic (``deterministic=False``) prediction
+    :param normalize_observations: standardise observations and goals with the dataset's statistics
+    :param optimizer_class: the optimiser
+    :param optimizer_kwargs: its arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        actor_head: str = "gaussian",
+        actor_kwargs: Optional[dict[str, Any]] = None,
+        temperature: float = 1.0,
+        normalize_observations: bool = False,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: Optional[dict[str, Any]] = None,
+    ) -> None:
+        if actor_head not in ACTOR_HEADS:
+            raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
+        self.actor_head = actor_head
+        self.actor_kwargs = dict(actor_kwargs or {})
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            temperature=temperature,
+            normalize_observations=normalize_observations,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+        )
+
+    def _build_networks(self) -> None:
+        """The trainable modules; subclasses (GCIQL's critic) add theirs (a module named ``target_*`` stays out of the optimiser)."""
+        self.actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.goal_dim, self.actor_kwargs)
+
+    def actor_context(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
+        """The actor's context ``[s; g]`` from scaled observations and goals."""
+        return th.cat([obs, goal], dim=-1)
+
+    def flow_heads(self) -> list[ConditionalHead]:
+        return [self.actor]
+
+    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> Optional[dict[str, Any]]:
+        """The actor on the context ``[s; g]`` of scaled inputs, then the clip (see :meth:`numpy_spec`)."""
+        if not describes(self, FlatGoalPolicy, "actor_context", "act"):
+            # the spec states FlatGoalPolicy's context and act: a subclass that changed them would get a stale pass
+            missing.append(f"{type(self).__name__} overrides actor_context or act")
+            return None
+        actor = self._export_head("actor", "actor", arrays, copy, missing)
+        if actor is None:
+            return None
+        return {"kind": "flat", "actor_context": ["obs", "goal"], "actor": actor}
+
+    # ---- prediction -------------------------------------------------------------------------------------
+    @th.no_grad()
+    def act(self, obs: th.Tensor, goal: th.Tensor, deterministic: bool) -> th.Tensor:
+        """``a ~ pi(. | s, g)`` from raw observations and goals, clipped to the action bounds."""
+        context = self.actor_context(self.scale_obs(obs), self.scale_goal(goal))
+        return self.clip_actions(self._sample(self.actor, context, deterministic))
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: dict[str, np.ndarray],
+        state: Optional[Any] = None,
+        episode_start: Optional[np.ndarray] = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Optional[Any]]:
+        """Flat action for each env; the policy is stateless, so ``state`` comes back unchanged.
+
+        :param observation: Dict with ``observation`` and ``desired_goal``, unbatched or ``(n_envs, dim)``
+        :return: actions (float32, within the action bounds) and ``state``
+        """
+        if self.training:  # walking the module tree costs more than the actors themselves at batch 1
+            self.set_training_mode(False)
+        engine = self._numpy_policy(deterministic, self._rows(observation))
+        if engine is not None:
+            return engine.predict(observation, None, None)[0], state
+        obs_np, goal_np, unbatched = self._as_batch(observation)
+        obs = th.as_tensor(obs_np, device=self.device)
+        goal = th.as_tensor(goal_np, device=self.device)
+        actions = self.act(obs, goal, deterministic).cpu().numpy()
+        actions = actions.reshape((len(obs_np), *self.action_space.shape))
+        return (actions[0] if unbatched else actions), state
+
+    def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:
+        return self.act(observation["observation"], observation["desired_goal"], deterministic)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(actor_head=self.actor_head, actor_kwargs=self.actor_kwargs)
         return data

@@ -1,4 +1,5 @@
-"""Built-in datasets: OGBench-format generators, a Minari PointMaze generator, and the cache of generated files."""
+"""Built-in datasets: OGBench-format generators, a Minari PointMaze generator, the cache of generated files, and
+:func:`load_dataset`, which resolves a dataset, a path or a name (through ``sb3_nfhiql.formats``)."""
 
 from sb3_nfhiql.datasets.cache import (
     BUILTIN_DATASETS,
@@ -14,6 +15,7 @@ from sb3_nfhiql.datasets.generators import (
     generate_pointmaze_dataset,
     save_npz_atomic,
 )
+from sb3_nfhiql.datasets.loading import load_dataset
 from sb3_nfhiql.datasets.minari_generator import default_minari_dataset_id, generate_minari_pointmaze
 
 __all__ = [
@@ -28,5 +30,6 @@ __all__ = [
     "generate_manipspace_dataset",
     "generate_minari_pointmaze",
     "generate_pointmaze_dataset",
+    "load_dataset",
     "save_npz_atomic",
 ]

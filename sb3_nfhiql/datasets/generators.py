@@ -1,4 +1,4 @@
-"""Generators of OGBench-format datasets (SPEC 6), for machines that cannot download OGBench's files.
+"""Generators of OGBench-format datasets (OGBench's noisy-oracle recipes), for machines that cannot download OGBench's files.
 
 The output is what ``ogbench.download_datasets`` would give: an ``np.savez_compressed`` file with ``observations``
 float32 ``[N, obs_dim]``, ``actions`` float32 in ``[-1, 1]``, ``terminals`` bool (True on each episode's last row),

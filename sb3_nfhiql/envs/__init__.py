@@ -8,9 +8,6 @@ from sb3_nfhiql.envs.goal_env import (
     GOAL_ENV_TIME_LIMITS,
     NAMESPACE,
     GoalEnvFactory,
-    OGBenchGoalEnv,
-    RoboticsMazeGoalEnv,
-    TaskSchedule,
     dataset_name_to_env_id,
     goal_env_time_limit,
     is_ogbench_id,
@@ -19,8 +16,8 @@ from sb3_nfhiql.envs.goal_env import (
     make_goal_vec_env,
     register_goal_envs,
     registered_goal_env_ids,
-    robotics_maze_tasks,
 )
+from sb3_nfhiql.envs.wrappers import OGBenchGoalEnv, RoboticsMazeGoalEnv, TaskSchedule, robotics_maze_tasks
 from sb3_nfhiql.envs.maze_oracle import MazeOracle, MazeOraclePolicy, RandomPolicy, bfs_distances
 
 register_goal_envs()

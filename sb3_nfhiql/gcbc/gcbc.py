@@ -9,15 +9,13 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
+from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.losses import prefixed
 from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
 from sb3_nfhiql.gcbc.policies import GCBCPolicy
 
 SelfGCBC = TypeVar("SelfGCBC", bound="GCBC")
-
-# Flat methods have no subgoals; the sampler still wants a horizon for the (unused) subgoal fields.
-FLAT_SUBGOAL_STEPS = 1
 
 
 class GCBC(OfflineGoalAlgorithm):
@@ -75,7 +73,6 @@ class GCBC(OfflineGoalAlgorithm):
     ) -> None:
         sampling = GoalSampling(
             discount=discount,
-            subgoal_steps=FLAT_SUBGOAL_STEPS,
             actor_p_curgoal=actor_p_curgoal,
             actor_p_trajgoal=actor_p_trajgoal,
             actor_p_randomgoal=actor_p_randomgoal,
@@ -103,12 +100,12 @@ class GCBC(OfflineGoalAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
-    def compute_losses(self, batch: GoalBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
-        """``L = -mean(log pi(a_t | s_t, g))`` with ``g = batch.high_actor_goals`` (the actor goals)."""
+    def compute_losses(self, batch: FlatBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """``L = -mean(log pi(a_t | s_t, g))`` with ``g = batch.actor_goals``."""
         p = self.policy
-        context = p.actor_context(p.scale_obs(batch.observations), p.scale_goal(batch.high_actor_goals))
+        context = p.actor_context(p.scale_obs(batch.observations), p.scale_goal(batch.actor_goals))
         actor_loss = -p.actor.log_prob(batch.actions, context).mean()
-        info = {"actor_loss": actor_loss.detach(), "actor_max_log_scale": p.actor.max_log_scale()}
+        info = prefixed("actor", {"actor_loss": actor_loss.detach(), "max_log_scale": p.actor.max_log_scale()})
         return actor_loss, info
 
     def learn(

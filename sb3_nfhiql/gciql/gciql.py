@@ -9,11 +9,11 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
+from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_loss, awr_weights, expectile_weight, weight_stats
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm, check_non_negative, check_open_unit
-from sb3_nfhiql.gcbc.gcbc import FLAT_SUBGOAL_STEPS
+from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_loss, awr_weights, expectile_weight, prefixed, weight_stats
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.gciql.policies import GCIQLPolicy
 
 SelfGCIQL = TypeVar("SelfGCIQL", bound="GCIQL")
@@ -97,7 +97,6 @@ class GCIQL(OfflineGoalAlgorithm):
         check_non_negative(alpha=alpha)
         sampling = GoalSampling(
             discount=discount,
-            subgoal_steps=FLAT_SUBGOAL_STEPS,
             value_p_curgoal=value_p_curgoal,
             value_p_trajgoal=value_p_trajgoal,
             value_p_randomgoal=value_p_randomgoal,
@@ -130,11 +129,12 @@ class GCIQL(OfflineGoalAlgorithm):
             self._setup_model()
 
     # ---- the losses -------------------------------------------------------------------------------------
-    def compute_losses(self, batch: GoalBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
-        """Value, critic and actor losses of one batch; every row term is ``(B,)`` (or ``(2, B)`` per head)."""
+    def compute_losses(self, batch: FlatBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """Value, critic and actor losses of one batch, logged as ``value/*``, ``critic/*`` and ``actor/*``; every row
+        term is ``(B,)`` (or ``(2, B)`` per head)."""
         p = self.policy
         s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
-        g_value, g_actor = p.scale_goal(batch.value_goals), p.scale_goal(batch.high_actor_goals)
+        g_value, g_actor = p.scale_goal(batch.value_goals), p.scale_goal(batch.actor_goals)
         a = batch.actions
 
         with th.no_grad():
@@ -154,16 +154,18 @@ class GCIQL(OfflineGoalAlgorithm):
         actor_loss = awr_loss(p.actor.log_prob(a, p.actor_context(s, g_actor)), weights)
 
         info = {
-            "value_loss": value_loss.detach(),
-            "critic_loss": critic_loss.detach(),
-            "actor_loss": actor_loss.detach(),
-            "v_mean": v.detach().mean(),
-            "v_std": v.detach().std(),
-            "q_mean": q.detach().mean(),
-            "adv_mean": adv.mean(),
-            "adv_std": adv.std(),
-            **weight_stats(weights, MAX_AWR_WEIGHT),
-            "actor_max_log_scale": p.actor.max_log_scale(),
+            **prefixed("value", {"value_loss": value_loss.detach(), "v_mean": v.detach().mean(), "v_std": v.detach().std()}),
+            **prefixed("critic", {"critic_loss": critic_loss.detach(), "q_mean": q.detach().mean()}),
+            **prefixed(
+                "actor",
+                {
+                    "actor_loss": actor_loss.detach(),
+                    "adv_mean": adv.mean(),
+                    "adv_std": adv.std(),
+                    **weight_stats(weights, MAX_AWR_WEIGHT),
+                    "max_log_scale": p.actor.max_log_scale(),
+                },
+            ),
         }
         return value_loss + critic_loss + actor_loss, info
 

@@ -1,4 +1,4 @@
-"""The GCIQL policy: GCBC's flat actor plus IQL's critic ``Q_i(s, a, g)`` (with its target) and value ``V(s, g)``."""
+"""The GCIQL policy: the flat actor plus IQL's critic ``Q_i(s, a, g)`` (with its target) and value ``V(s, g)``."""
 
 from __future__ import annotations
 
@@ -9,15 +9,15 @@ from typing import Any
 import torch as th
 
 from sb3_nfhiql.common.networks import EnsembleMLP, mlp
-from sb3_nfhiql.gcbc.policies import GCBCPolicy
+from sb3_nfhiql.common.policies import FlatGoalPolicy
 
 
-class GCIQLPolicy(GCBCPolicy):
+class GCIQLPolicy(FlatGoalPolicy):
     """Flat goal-conditioned IQL: two critic heads with a Polyak target, one value head, a flat actor.
 
     :param value_hidden: hidden widths of each critic head and of the value network
     :param value_layer_norm: LayerNorm in the critic and value networks
-    :param args: see :class:`sb3_nfhiql.gcbc.GCBCPolicy` (``actor_head``: ``"gaussian"`` by default, ``"flow"``
+    :param args: see :class:`sb3_nfhiql.common.policies.FlatGoalPolicy` (``actor_head``: ``"gaussian"`` by default, ``"flow"``
         is NF-GCIQL)
     """
 

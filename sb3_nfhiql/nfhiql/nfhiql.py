@@ -9,10 +9,17 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import GoalBatch, GoalSampling
+from sb3_nfhiql.common.buffers import (
+    GoalRelabelSampler,
+    HierarchicalBatch,
+    HierarchicalGoalSampling,
+    HierarchicalRelabelSampler,
+)
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_loss, awr_weights, ivl_value_loss, weight_stats
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm, check_non_negative, check_open_unit
+from sb3_nfhiql.common.losses import Info, prefixed
+from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
+from sb3_nfhiql.nfhiql.losses import high_actor_loss, hiql_passes, low_actor_loss, value_loss
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
 
 SelfNFHIQL = TypeVar("SelfNFHIQL", bound="NFHIQL")
@@ -60,6 +67,7 @@ class NFHIQL(OfflineGoalAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFHIQLPolicy}
     policy: NFHIQLPolicy
+    sampler_class: ClassVar[type[GoalRelabelSampler]] = HierarchicalRelabelSampler
 
     def __init__(
         self,
@@ -100,7 +108,7 @@ class NFHIQL(OfflineGoalAlgorithm):
         check_non_negative(high_alpha=high_alpha, low_alpha=low_alpha)
         if not (isinstance(rep_dim, int) and rep_dim >= 1):
             raise ValueError(f"rep_dim: expected an integer >= 1, found {rep_dim!r}")
-        sampling = GoalSampling(
+        sampling = HierarchicalGoalSampling(
             discount=discount,
             subgoal_steps=subgoal_steps,
             value_p_curgoal=value_p_curgoal,
@@ -140,70 +148,15 @@ class NFHIQL(OfflineGoalAlgorithm):
         return dict(rep_dim=self.rep_dim, subgoal_space=self.subgoal_space, **self.policy_kwargs)
 
     # ---- the losses -------------------------------------------------------------------------------------
-    def compute_losses(self, batch: GoalBatch) -> tuple[th.Tensor, dict[str, th.Tensor]]:
-        """Value, high-actor and low-actor losses of one batch (SPEC section 1); every row term is ``(B,)``.
-
-        ``phi`` and the value heads are evaluated once per distinct input, in batched passes: one with gradient
-        (the value loss), the rest without.
-        """
-        p = self.policy
-        s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
-        s_k = p.scale_obs(batch.high_actor_target_observations)
-        g_value, g_low, g_high = (p.scale_goal(g) for g in (batch.value_goals, batch.low_actor_goals, batch.high_actor_goals))
-        g_target = p.scale_goal(batch.high_actor_targets) if p.subgoal_space == "rep" else None
-
-        # Value: the only pass through phi and V with gradient.
-        rep_value = p.goal_rep(s, g_value)
-        v = p.values(s, rep_value)
-        with th.no_grad():
-            # phi(s, s_{t+k}) is needed only as the target of latent subgoals.
-            rep_obs, rep_goals = [s_next, s, s_next, s, s_k], [g_value, g_low, g_low, g_high, g_high]
-            if p.subgoal_space == "rep":
-                rep_obs.append(s)
-                rep_goals.append(g_target)
-            reps = p.goal_rep(th.cat(rep_obs), th.cat(rep_goals)).chunk(len(rep_obs))
-            rep_next_value, rep_low, rep_next_low, rep_high, rep_k_high = reps[:5]
-            target_v, target_next_v = p.values(
-                th.cat([s, s_next]), th.cat([rep_value.detach(), rep_next_value]), target=True
-            ).chunk(2, dim=-1)
-            # Actor advantages: mean of the two online heads.
-            v_low, v_next_low, v_high, v_k_high = (
-                p.values(th.cat([s, s_next, s, s_k]), th.cat([rep_low, rep_next_low, rep_high, rep_k_high]))
-                .mean(dim=0)
-                .chunk(4)
-            )
-            low_adv = v_next_low - v_low
-            high_adv = v_k_high - v_high
-            low_w = awr_weights(low_adv, self.low_alpha, MAX_AWR_WEIGHT)
-            high_w = awr_weights(high_adv, self.high_alpha, MAX_AWR_WEIGHT)
-            if p.subgoal_space == "rep":
-                low_subgoal, high_target = rep_low, reps[5]
-            else:
-                low_subgoal, high_target = p.state_subgoal(batch.low_actor_goals), p.state_subgoal(batch.high_actor_targets)
-
-        value_loss, value_adv = ivl_value_loss(
-            v, target_v, target_next_v, batch.rewards, batch.masks, self.discount, self.expectile
-        )
-        high_loss = awr_loss(p.high_actor.log_prob(high_target, p.high_context(s, g_high)), high_w)
-        low_loss = awr_loss(p.low_actor.log_prob(batch.actions, p.low_context(s, low_subgoal)), low_w)
-
-        info = {
-            "value_loss": value_loss.detach(),
-            "high_actor_loss": high_loss.detach(),
-            "low_actor_loss": low_loss.detach(),
-            "v_mean": v.detach().mean(),
-            "v_std": v.detach().std(),
-            "value_adv_mean": value_adv.mean(),
-            "high_adv_mean": high_adv.mean(),
-            "high_adv_std": high_adv.std(),
-            "low_adv_mean": low_adv.mean(),
-            "low_adv_std": low_adv.std(),
-            **{f"high_{k}": x for k, x in weight_stats(high_w, MAX_AWR_WEIGHT).items()},
-            **{f"low_{k}": x for k, x in weight_stats(low_w, MAX_AWR_WEIGHT).items()},
-            "high_max_log_scale": p.high_actor.max_log_scale(),
-            "low_max_log_scale": p.low_actor.max_log_scale(),
-        }
-        return value_loss + high_loss + low_loss, info
+    def compute_losses(self, batch: HierarchicalBatch) -> tuple[th.Tensor, Info]:
+        """``L_V + L_h + L_l`` of one batch (:mod:`sb3_nfhiql.nfhiql.losses`), logged as ``value/*``,
+        ``high_actor/*`` and ``low_actor/*``."""
+        passes = hiql_passes(self.policy, batch)
+        v_loss, v_info = value_loss(passes, batch, self.discount, self.expectile)
+        high_loss, high_info = high_actor_loss(self.policy, passes, self.high_alpha)
+        low_loss, low_info = low_actor_loss(self.policy, passes, batch, self.low_alpha)
+        info = {**prefixed("value", v_info), **prefixed("high_actor", high_info), **prefixed("low_actor", low_info)}
+        return v_loss + high_loss + low_loss, info
 
     def target_networks(self) -> list[tuple[th.nn.Module, th.nn.Module]]:
         return [(self.policy.value, self.policy.target_value)]

@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.heads import ConditionalHead
 from sb3_nfhiql.common.hierarchy import PolicyState, hierarchical_step, initial_state
-from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, length_normalize
+from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, as_array, describes, length_normalize
 from sb3_nfhiql.common.policies import ACTOR_HEADS, GoalConditionedPolicy, make_head, mean_std
 
 SUBGOAL_SPACES = ("rep", "state")
@@ -89,7 +89,7 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         high_kwargs = dict(self.high_actor_kwargs)
         if self.actor_head == "flow" and self.subgoal_space == "rep":
             # phi lies on a sphere, which has no finite maximum-likelihood density: noise keeps the flow from
-            # shrinking onto it (SPEC section 8).
+            # shrinking onto it (docs/DESIGN.md, "Target noise").
             high_kwargs.setdefault("noise_std", 0.05)
         self.high_actor = make_head(self.actor_head, self.subgoal_dim, self.obs_dim + self.goal_dim, high_kwargs)
         self.low_actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.subgoal_dim, self.low_actor_kwargs)
@@ -123,6 +123,28 @@ class NFHIQLPolicy(GoalConditionedPolicy):
 
     def flow_heads(self) -> list[ConditionalHead]:
         return [self.high_actor, self.low_actor]
+
+    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> Optional[dict[str, Any]]:
+        """The hierarchy as data: the high head on ``high_context(s, g)``, latent subgoals length-normalised,
+        the low head on ``low_context(s, z)``, then the clip (see :meth:`numpy_spec`)."""
+        if not describes(self, NFHIQLPolicy, "high_context", "low_context", "propose_subgoal", "act"):
+            # the spec states NFHIQLPolicy's contexts and steps: a subclass that changed one would get a stale pass
+            missing.append(f"{type(self).__name__} overrides high_context, low_context, propose_subgoal or act")
+            return None
+        high = self._export_head("high_actor", "high", arrays, copy, missing)
+        low = self._export_head("low_actor", "low", arrays, copy, missing)
+        if high is None or low is None:
+            return None
+        arrays["subgoal_mean"] = as_array(self.subgoal_mean, copy)
+        arrays["subgoal_std"] = as_array(self.subgoal_std, copy)
+        return {
+            "kind": "hierarchical", "subgoal_space": self.subgoal_space, "subgoal_dim": self.subgoal_dim,
+            "subgoal_update_interval": self.subgoal_update_interval,
+            "high_context": ["obs", "goal"],
+            "subgoal": "length_normalize" if self.subgoal_space == "rep" else None,
+            "low_context": ["obs", "subgoal"],
+            "high": high, "low": low,
+        }
 
     # ---- prediction -------------------------------------------------------------------------------------
     def initial_state(self, n_envs: int) -> PolicyState:

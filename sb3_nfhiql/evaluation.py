@@ -1,4 +1,4 @@
-"""Goal-reaching evaluation with OGBench's protocol (SPEC 3), and a callback that runs it during training.
+"""Goal-reaching evaluation with OGBench's protocol (5 tasks, a time limit per env, success at the goal), and a callback that runs it during training.
 
 For each task id, ``episodes_per_task`` episodes are run in a VecEnv of ``n_envs`` goal envs pinned to that task
 (:func:`sb3_nfhiql.envs.make_goal_env` injects the task on every reset, auto-resets included). The episodes are

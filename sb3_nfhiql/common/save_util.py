@@ -1,0 +1,251 @@
+"""Checkpoints that cannot run code: a plain-data manifest beside SB3's entries, and a load that never unpickles.
+
+SB3 stores every attribute that JSON cannot hold (the policy class, the spaces, the schedules, ...) as a
+cloudpickled string in the zip's ``data`` member, and ``load`` unpickles them: a tampered file runs whatever its
+author wants. Our zips stay SB3 zips, and add ``manifest.json``: the same attributes encoded as plain data
+(classes by allow-listed name, spaces and schedules by their parameters) and the SHA-256 of ``data``. Loading
+decodes the manifest and hands every decoded value to SB3's loader as ``custom_objects``, so SB3 unpickles
+nothing; the tensors are read with ``weights_only=True`` as SB3 already does.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import hashlib
+import json
+import math
+import sys
+import zipfile
+from typing import Any, Optional
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
+
+from sb3_nfhiql.common.buffers import GoalSampling, HierarchicalGoalSampling
+from sb3_nfhiql.common.policies import GoalConditionedPolicy
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_FORMAT = 1
+
+# Classes a manifest may name, by import path. Activations and optimisers are what policy_kwargs hold.
+_ACTIVATIONS = (
+    "ReLU", "GELU", "SiLU", "Tanh", "ELU", "LeakyReLU", "Mish", "Sigmoid", "Softplus", "SELU", "CELU", "Identity",
+    "ReLU6", "Hardtanh", "Hardswish", "PReLU", "Tanhshrink",
+)
+_OPTIMIZERS = ("Adam", "AdamW", "SGD", "RMSprop", "Adagrad", "Adamax", "NAdam", "RAdam", "Adadelta")
+ALLOWED_CLASSES: dict[str, type] = {
+    **{f"torch.nn.{name}": getattr(th.nn, name) for name in _ACTIVATIONS if hasattr(th.nn, name)},
+    **{f"torch.optim.{name}": getattr(th.optim, name) for name in _OPTIMIZERS if hasattr(th.optim, name)},
+}
+_DATACLASSES: dict[str, type] = {cls.__name__: cls for cls in (GoalSampling, HierarchicalGoalSampling)}
+# Entries that ``_setup_model`` rebuilds from others on load (SB3 makes ``lr_schedule`` from ``learning_rate``):
+# one that plain data cannot describe (a user's callable) is stored as "rebuilt" rather than refused.
+REBUILT_ON_LOAD = ("lr_schedule",)
+
+
+class ManifestError(ValueError):
+    """A value that plain data cannot describe, or a manifest that names something not allowed."""
+
+
+def class_path(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+# ---- encoding ----------------------------------------------------------------------------------------------
+def _float(x: float) -> Any:
+    # JSON has no inf or NaN: they travel as strings.
+    return x if math.isfinite(x) else {"__float__": repr(float(x))}
+
+
+def encode(value: Any, policy_aliases: dict[str, type]) -> Any:
+    """``value`` as JSON-able plain data; a :class:`ManifestError` for anything else.
+
+    :param value: an attribute of a model
+    :param policy_aliases: the algorithm's policy aliases (policy classes are recorded by alias)
+    """
+    enc = lambda v: encode(v, policy_aliases)  # noqa: E731
+    if value is None or isinstance(value, (bool, str, int)):
+        return value
+    if isinstance(value, float):
+        return _float(value)
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return enc(value.item())
+    if isinstance(value, tuple):
+        return {"__tuple__": [enc(v) for v in value]}
+    if isinstance(value, list):
+        return [enc(v) for v in value]
+    if isinstance(value, collections.deque):
+        return {"__deque__": [enc(v) for v in value], "maxlen": value.maxlen}
+    if isinstance(value, dict):
+        if not all(isinstance(k, str) for k in value):
+            raise ManifestError(f"a dict with non-string keys ({sorted(map(repr, value))[:3]})")
+        return {"__dict__": {k: enc(v) for k, v in value.items()}}
+    if isinstance(value, slice):
+        return {"__slice__": [value.start, value.stop, value.step]}
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.size <= 4096:
+        return {"__ndarray__": [_float(float(v)) if value.dtype.kind == "f" else v.item() for v in value.ravel()],
+                "dtype": value.dtype.str, "shape": list(value.shape)}
+    if isinstance(value, spaces.Box):
+        return {"__space__": "Box", "low": enc(value.low), "high": enc(value.high), "dtype": value.dtype.str}
+    if isinstance(value, spaces.Dict):
+        return {"__space__": "Dict", "spaces": {k: enc(s) for k, s in value.spaces.items()}}
+    if isinstance(value, FloatSchedule):
+        return {"__schedule__": "float", "value_schedule": enc(value.value_schedule)}
+    if isinstance(value, ConstantSchedule):
+        return {"__schedule__": "constant", "val": enc(value.val)}
+    if isinstance(value, LinearSchedule):
+        return {"__schedule__": "linear", "start": enc(value.start), "end": enc(value.end),
+                "end_fraction": enc(value.end_fraction)}
+    if dataclasses.is_dataclass(value) and _DATACLASSES.get(type(value).__name__) is type(value):
+        fields = {f.name: enc(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {"__dataclass__": type(value).__name__, "fields": fields}
+    if isinstance(value, type):
+        for alias, cls in policy_aliases.items():
+            if value is cls:
+                return {"__policy__": alias}
+        for name, cls in ALLOWED_CLASSES.items():
+            if value is cls:
+                return {"__class__": name}
+        path = class_path(value)
+        if issubclass(value, GoalConditionedPolicy):
+            return {"__policy_class__": path}
+        raise ManifestError(f"the class {path} (not an allow-listed activation, optimiser or policy)")
+    raise ManifestError(f"a {type(value).__module__}.{type(value).__qualname__} object")
+
+
+# ---- decoding ----------------------------------------------------------------------------------------------
+def decode(data: Any, policy_aliases: dict[str, type], where: str) -> Any:
+    """The value :func:`encode` wrote; a :class:`ManifestError` naming ``where`` for anything not allowed.
+
+    Nothing is imported: a policy class given by path must already be loaded (its package imported).
+    """
+    dec = lambda v, w=where: decode(v, policy_aliases, w)  # noqa: E731
+    if data is None or isinstance(data, (bool, str, int, float)):
+        return data
+    if isinstance(data, list):
+        return [dec(v, f"{where}[{i}]") for i, v in enumerate(data)]
+    if not isinstance(data, dict) or len(data) == 0:
+        raise ManifestError(f"{where}: expected plain data, found {data!r}")
+    tag = next(iter(data))
+    if tag == "__float__":
+        return float(data[tag])
+    if tag == "__rebuilt__":
+        return None
+    if tag == "__tuple__":
+        return tuple(dec(v) for v in data[tag])
+    if tag == "__deque__":
+        return collections.deque((dec(v) for v in data[tag]), maxlen=data.get("maxlen"))
+    if tag == "__dict__":
+        return {k: dec(v, f"{where}.{k}") for k, v in data[tag].items()}
+    if tag == "__slice__":
+        return slice(*data[tag])
+    if tag == "__ndarray__":
+        flat = [float(v["__float__"]) if isinstance(v, dict) else v for v in data[tag]]
+        return np.asarray(flat, dtype=np.dtype(data["dtype"])).reshape(data["shape"])
+    if tag == "__space__":
+        if data[tag] == "Box":
+            return spaces.Box(dec(data["low"]), dec(data["high"]), dtype=np.dtype(data["dtype"]))
+        if data[tag] == "Dict":
+            return spaces.Dict({k: dec(s, f"{where}.{k}") for k, s in data["spaces"].items()})
+    if tag == "__schedule__":
+        kind = data[tag]
+        if kind == "float":
+            return FloatSchedule(dec(data["value_schedule"]))
+        if kind == "constant":
+            return ConstantSchedule(dec(data["val"]))
+        if kind == "linear":
+            return LinearSchedule(dec(data["start"]), dec(data["end"]), dec(data["end_fraction"]))
+    if tag == "__dataclass__" and data[tag] in _DATACLASSES:
+        return _DATACLASSES[data[tag]](**{k: dec(v, f"{where}.{k}") for k, v in data["fields"].items()})
+    if tag == "__policy__" and data[tag] in policy_aliases:
+        return policy_aliases[data[tag]]
+    if tag == "__class__" and data[tag] in ALLOWED_CLASSES:
+        return ALLOWED_CLASSES[data[tag]]
+    if tag == "__policy_class__":
+        return _loaded_policy_class(data[tag], where)
+    raise ManifestError(f"{where}: expected an allow-listed value, found {json.dumps(data)[:200]}")
+
+
+def _loaded_policy_class(path: str, where: str) -> type:
+    module_name, _, name = str(path).rpartition(".")
+    cls = getattr(sys.modules.get(module_name), name, None)
+    if not (isinstance(cls, type) and issubclass(cls, GoalConditionedPolicy)):
+        raise ManifestError(
+            f"{where}: expected a policy class of an imported module, found {path!r} (import the module that "
+            "defines it before loading; nothing is imported from a checkpoint)"
+        )
+    return cls
+
+
+# ---- the manifest ------------------------------------------------------------------------------------------
+def serialized_keys(data_json: dict[str, Any]) -> list[str]:
+    """The entries of SB3's ``data`` that SB3 would unpickle."""
+    return [k for k, v in data_json.items() if isinstance(v, dict) and ":serialized:" in v]
+
+
+def build_manifest(model: Any, data_bytes: bytes, algorithm: str) -> dict[str, Any]:
+    """The manifest of a model just saved: every attribute SB3 pickled, as plain data where it can be.
+
+    :param model: the saved model
+    :param data_bytes: the zip's ``data`` member, as written
+    :param algorithm: the algorithm's class name
+    """
+    data_json = json.loads(data_bytes)
+    attributes, unsafe = {}, {}
+    for key in serialized_keys(data_json):
+        try:
+            attributes[key] = encode(getattr(model, key), type(model).policy_aliases)
+        except ManifestError as e:
+            if key in REBUILT_ON_LOAD:
+                attributes[key] = {"__rebuilt__": True}
+            else:
+                unsafe[key] = str(e)
+    return {
+        "format": MANIFEST_FORMAT,
+        "algorithm": algorithm,
+        "data_sha256": hashlib.sha256(data_bytes).hexdigest(),
+        "attributes": attributes,
+        "unsafe": unsafe,
+    }
+
+
+def read_manifest(zf: zipfile.ZipFile) -> Optional[dict[str, Any]]:
+    if MANIFEST_NAME not in zf.namelist():
+        return None
+    return json.loads(zf.read(MANIFEST_NAME))
+
+
+def safe_custom_objects(
+    path: str,
+    zf: zipfile.ZipFile,
+    manifest: dict[str, Any],
+    policy_aliases: dict[str, type],
+    custom_objects: Optional[dict[str, Any]],
+) -> dict[str, Any]:
+    """Every entry SB3 would unpickle, decoded from the manifest (or given by the caller), so that it unpickles none.
+
+    :raises ManifestError: ``data`` changed since the manifest was written, or an entry has no plain-data form
+    """
+    data_bytes = zf.read("data")
+    if hashlib.sha256(data_bytes).hexdigest() != manifest.get("data_sha256"):
+        raise ManifestError(
+            f"path {path!r}: its manifest and its SB3 'data' entry disagree (data was changed after the file was "
+            "saved); refusing to load it"
+        )
+    given = dict(custom_objects or {})
+    decoded: dict[str, Any] = {}
+    for key in serialized_keys(json.loads(data_bytes)):
+        if key in given:
+            decoded[key] = given.pop(key)
+        elif key in manifest["attributes"]:
+            decoded[key] = decode(manifest["attributes"][key], policy_aliases, f"{path}: {key}")
+        else:
+            why = manifest.get("unsafe", {}).get(key, "not in the manifest")
+            raise ManifestError(
+                f"path {path!r}: entry {key!r} has no plain-data form ({why}); pass custom_objects={{{key!r}: ...}}, "
+                "or allow_pickle=True for a file from a source you trust"
+            )
+    return {**given, **decoded}

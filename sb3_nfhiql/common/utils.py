@@ -1,0 +1,144 @@
+"""Small pieces the offline algorithms share: argument checks, errors, the float32 matmul precision scope,
+the stand-in env of a model trained from data alone, and the progress bar of gradient steps."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pathlib
+import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any, Optional
+
+import gymnasium as gym
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import ProgressBarCallback
+
+# torch.set_float32_matmul_precision's levels. "medium" lets float32 matmuls run in bfloat16 inside (AMX or
+# AVX512-BF16 CPUs, CUDA), "high" in TF32 (CUDA): weights and activations stay float32, as with TF32 on a GPU.
+MATMUL_PRECISIONS = ("highest", "high", "medium")
+
+
+def check_matmul_precision(matmul_precision: Optional[str]) -> None:
+    if matmul_precision is not None and matmul_precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision: expected None or one of {MATMUL_PRECISIONS}, found {matmul_precision!r}")
+
+
+@contextmanager
+def float32_matmul_precision(precision: Optional[str]) -> Iterator[None]:
+    """Run a block with torch's float32 matmul precision set to ``precision`` (None: leave it), then restore it,
+    so that a model's setting never leaks into the user's other torch code."""
+    if precision is None:
+        yield
+        return
+    previous = th.get_float32_matmul_precision()
+    th.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        th.set_float32_matmul_precision(previous)
+
+
+def check_open_unit(**values: float) -> None:
+    """A ValueError naming the first argument outside (0, 1)."""
+    for name, value in values.items():
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"{name}: expected a value in (0, 1), found {value!r}")
+
+
+def check_non_negative(**values: float) -> None:
+    """A ValueError naming the first argument below 0 (or NaN)."""
+    for name, value in values.items():
+        if not value >= 0.0:
+            raise ValueError(f"{name}: expected a value >= 0, found {value!r}")
+
+
+class NonFiniteError(FloatingPointError):
+    """A loss or a parameter became NaN or inf during training."""
+
+
+class CheckpointError(ValueError):
+    """A saved model that cannot be read (truncated, corrupted or not a model zip)."""
+
+
+class GradientStepProgressBar(ProgressBarCallback):
+    """SB3's progress bar, counting one gradient step per call (its own counts ``n_envs`` env steps)."""
+
+    def _on_step(self) -> bool:
+        self.pbar.update(1)
+        return True
+
+
+class DatasetOnlyEnv(gym.Env):
+    """Stands in for the missing simulator: it has the model's spaces and refuses to be stepped.
+
+    SB3's callbacks (EvalCallback, StopTrainingOnMaxEpisodes, ...) read ``model.get_env()`` for its type and
+    ``num_envs``; an offline model trained from a dataset alone hands them this, wrapped in a DummyVecEnv.
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        self.observation_space, self.action_space = observation_space, action_space
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> Any:
+        raise RuntimeError("this model trains from a dataset and has no environment: pass env=... or use set_env()")
+
+    def step(self, action: Any) -> Any:
+        return self.reset()
+
+
+def load_source(path: Any) -> tuple[str, io.BytesIO]:
+    """``(label, bytes)`` of a model zip given by path or file object; clear errors for a missing or broken file."""
+    if not isinstance(path, (str, os.PathLike)):
+        return "<file object>", io.BytesIO(path.read())
+    p = pathlib.Path(path)
+    if not p.exists() and p.with_suffix(".zip").exists():
+        p = p.with_suffix(".zip")
+    if not p.exists():
+        raise FileNotFoundError(f"path: expected an existing model zip, found no file at {os.fspath(path)!r}")
+    source = io.BytesIO(p.read_bytes())
+    try:
+        with zipfile.ZipFile(source) as zf:
+            broken = zf.testzip()
+            names = set(zf.namelist())
+    except zipfile.BadZipFile as e:
+        raise CheckpointError(
+            f"path {str(p)!r}: expected an SB3 model zip, found a truncated or corrupted file ({e})"
+        ) from e
+    if broken is not None or not {"data", "policy.pth"} <= names:
+        raise CheckpointError(
+            f"path {str(p)!r}: expected an SB3 model zip with 'data' and 'policy.pth', found "
+            f"{'a corrupted member ' + repr(broken) if broken else sorted(names)}"
+        )
+    source.seek(0)
+    return str(p), source
+
+
+def _data(zf: zipfile.ZipFile) -> dict[str, Any]:
+    try:
+        data = json.loads(zf.read("data"))
+    except (KeyError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def written_by(zf: zipfile.ZipFile) -> str:
+    """Who wrote a model zip, read from its plain JSON (nothing unpickled)."""
+    version = _data(zf).get("package_version")
+    if isinstance(version, str):
+        return f"written by sb3-nfhiql {version}"
+    return "written by sb3-nfhiql 0.1.0 or earlier, or by another library" if not foreign_library(zf) else (
+        f"written by another library: {foreign_library(zf)}"
+    )
+
+
+def foreign_library(zf: zipfile.ZipFile) -> Optional[str]:
+    """The module of the saved policy class when it is not this package's (SB3 writes it as plain JSON beside the
+    pickled class), else None."""
+    entry = _data(zf).get("policy_class")
+    module = entry.get("__module__") if isinstance(entry, dict) else None
+    if isinstance(module, str) and module.split(".")[0] != "sb3_nfhiql":
+        return module
+    return None

@@ -1,0 +1,236 @@
+"""The format registry: the right reader for each kind of file, clear refusals, and a new format in one line."""
+
+from __future__ import annotations
+
+import ast
+import json
+import sys
+import types
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import point_dataset
+from sb3_nfhiql import formats
+from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, build
+from sb3_nfhiql.datasets import load_dataset
+from sb3_nfhiql.formats import d4rl, find_format, minari, npz, read_path, save_npz
+
+KNOWN = ("OGBench .npz", "Minari", "D4RL-style HDF5")
+
+
+@pytest.fixture
+def dataset() -> GoalDataset:
+    return point_dataset(num_episodes=4, length=6, seed=3)
+
+
+@pytest.fixture
+def no_minari(monkeypatch):
+    """Hand-written Minari files are read with h5py, whether or not the minari package is installed."""
+    monkeypatch.setitem(sys.modules, "minari", None)
+
+
+def write_d4rl(dataset: GoalDataset, path: Path) -> Path:
+    with h5py.File(path, "w") as f:
+        f["observations"], f["actions"] = dataset.observations, dataset.actions
+        f["terminals"] = dataset.terminals
+    return path
+
+
+def write_minari_main_data(dataset: GoalDataset, path: Path) -> Path:
+    """Minari's ``main_data.hdf5`` layout: per episode, T + 1 observations and the T actions taken between them."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        for k, (start, end) in enumerate(zip(dataset.episode_starts, dataset.episode_ends)):
+            f[f"episode_{k}/observations"] = dataset.observations[start : end + 1]
+            f[f"episode_{k}/actions"] = dataset.actions[start:end]
+    return path
+
+
+def write_minari_dir(dataset: GoalDataset, directory: Path, dataset_id: str = "toy/point-v0") -> Path:
+    write_minari_main_data(dataset, directory / "data" / "main_data.hdf5")
+    (directory / "data" / "metadata.json").write_text(json.dumps({"dataset_id": dataset_id, "data_format": "hdf5"}))
+    return directory
+
+
+def assert_same_rows(ds: GoalDataset, expected: GoalDataset, *, minari_layout: bool = False) -> None:
+    np.testing.assert_array_equal(ds.observations, expected.observations)
+    np.testing.assert_array_equal(ds.terminals, expected.terminals)
+    assert ds.goals_are_states
+    if minari_layout:  # the last row of each episode gets a zero action
+        last = expected.terminals
+        np.testing.assert_array_equal(ds.actions[~last], expected.actions[~last])
+        np.testing.assert_array_equal(ds.actions[last], 0.0)
+    else:
+        np.testing.assert_array_equal(ds.actions, expected.actions)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The registry picks the reader
+
+
+def test_registry_order_and_interface():
+    assert formats.FORMATS == (npz, minari, d4rl)
+    assert tuple(fmt.NAME for fmt in formats.FORMATS) == KNOWN
+    for fmt in formats.FORMATS:
+        assert set(READER_KWARGS) <= set(fmt.KWARGS)
+        assert callable(fmt.can_read) and callable(fmt.read)
+    assert minari.KWARGS == (*READER_KWARGS, "join_contiguous_episodes")
+
+
+def test_npz_is_read_by_the_npz_reader(dataset, tmp_path):
+    path = save_npz(dataset, tmp_path / "point.npz")
+    assert find_format(path) is npz
+    assert_same_rows(read_path(path), dataset)
+    assert_same_rows(load_dataset(path), dataset)
+
+
+def test_flat_hdf5_is_read_by_the_d4rl_reader(dataset, tmp_path):
+    for name in ("point.hdf5", "point.h5"):
+        path = write_d4rl(dataset, tmp_path / name)
+        assert find_format(path) is d4rl
+        assert_same_rows(read_path(path), dataset)
+        assert_same_rows(load_dataset(path), dataset)
+
+
+def test_minari_directory_is_read_by_the_minari_reader(dataset, tmp_path, no_minari):
+    directory = write_minari_dir(dataset, tmp_path / "point-v0")
+    for path in (directory, directory / "data", directory / "data" / "main_data.hdf5"):
+        assert find_format(path) is minari
+        ds = read_path(path)
+        assert_same_rows(ds, dataset, minari_layout=True)
+        assert ds.name == "toy/point-v0"  # from the metadata
+    assert_same_rows(load_dataset(directory), dataset, minari_layout=True)
+
+
+def test_bare_minari_main_data_is_read_by_the_minari_reader(dataset, tmp_path, monkeypatch):
+    path = write_minari_main_data(dataset, tmp_path / "main_data.hdf5")  # no metadata.json beside it
+    assert find_format(path) is minari
+    ds = load_dataset(path)
+    assert_same_rows(ds, dataset, minari_layout=True)
+    assert ds.name == "main_data"
+    # First match wins: with D4RL first, the D4RL reader claims the file (and finds no flat arrays in it).
+    monkeypatch.setattr(formats, "FORMATS", (npz, d4rl, minari))
+    assert find_format(path) is d4rl
+    with pytest.raises(DatasetError, match="missing key 'observations'"):
+        load_dataset(path)
+
+
+def test_unreadable_hdf5_is_left_to_the_d4rl_reader(tmp_path):
+    path = tmp_path / "broken.hdf5"
+    path.write_bytes(b"not an HDF5 file")
+    assert not minari.can_read(path)
+    assert find_format(path) is d4rl
+    with pytest.raises(DatasetError, match="broken.hdf5.*expected a readable HDF5 file"):
+        load_dataset(path)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Refusals
+
+
+@pytest.mark.parametrize("name, found", [("data.csv", "unknown extension '.csv'"), ("data", "no extension")])
+def test_unreadable_path_lists_the_known_formats(tmp_path, name, found):
+    path = tmp_path / name
+    path.write_text("1,2,3")
+    for call in (find_format, load_dataset):
+        with pytest.raises(DatasetError) as info:
+            call(path)
+        message = str(info.value)
+        assert str(path) in message and found in message
+        assert f"known formats ({', '.join(KNOWN)})" in message
+
+
+def test_reader_kwarg_of_another_format_is_refused(dataset, tmp_path, no_minari):
+    npz_path = save_npz(dataset, tmp_path / "point.npz")
+    h5_path = write_d4rl(dataset, tmp_path / "point.hdf5")
+    for path, name in ((npz_path, "OGBench .npz"), (h5_path, "D4RL-style HDF5")):
+        expected = (
+            f"load_dataset got unexpected keyword argument 'join_contiguous_episodes' for a source in {name} format "
+            "(accepted: goal_indices, clip_actions)"
+        )
+        for call in (read_path, load_dataset):
+            with pytest.raises(TypeError) as info:
+                call(path, join_contiguous_episodes=True)
+            assert str(info.value) == expected
+    # The format it belongs to takes it.
+    directory = write_minari_dir(dataset, tmp_path / "point-v0")
+    assert read_path(directory, join_contiguous_episodes=True).num_episodes == dataset.num_episodes
+    with pytest.raises(TypeError, match="'timeouts' for a source in Minari format .*join_contiguous_episodes"):
+        load_dataset(directory, timeouts=True)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# A new format: one module and one registry entry
+
+
+def toy_csv_format() -> types.ModuleType:
+    """A format module as a user would write it: rows ``obs..., act..., terminal`` in a headerless CSV file."""
+    module = types.ModuleType("toy_csv")
+    module.NAME = "toy CSV"
+    module.KWARGS = (*READER_KWARGS, "obs_dim")
+
+    def can_read(path: Path) -> bool:
+        return path.suffix == ".csv" and path.is_file()
+
+    def read(path: Path, split: str = "train", *, obs_dim: int = 2, **options) -> GoalDataset:
+        if split != "train":
+            raise ValueError("toy CSV files have no validation split")
+        table = np.loadtxt(path, delimiter=",", ndmin=2)
+        obs, act, term = table[:, :obs_dim], table[:, obs_dim:-1], table[:, -1]
+        return build(str(path), path.stem, obs, act, term, None, **options)
+
+    module.can_read, module.read = can_read, read
+    return module
+
+
+def write_csv(dataset: GoalDataset, path: Path) -> Path:
+    table = np.column_stack([dataset.observations, dataset.actions, dataset.terminals.astype(np.float32)])
+    np.savetxt(path, table, delimiter=",")
+    return path
+
+
+def test_a_format_appended_to_the_registry_is_found_by_load_dataset(dataset, tmp_path, monkeypatch):
+    path = write_csv(dataset, tmp_path / "point.csv")
+    with pytest.raises(DatasetError, match="unknown extension '.csv'"):
+        load_dataset(path)
+    toy = toy_csv_format()
+    monkeypatch.setattr(formats, "FORMATS", (*formats.FORMATS, toy))
+    assert find_format(path) is toy
+    ds = load_dataset(path, obs_dim=2)
+    assert_same_rows(ds, dataset)
+    assert ds.name == "point"
+    # The resolver's options apply as to any format: reader kwargs, subsampling, the goal space.
+    assert load_dataset(path, fraction=0.5, seed=1).num_episodes == 2
+    np.testing.assert_array_equal(load_dataset(path, goal_indices=[1]).achieved_goals, dataset.observations[:, [1]])
+    with pytest.raises(TypeError, match="'join_contiguous_episodes' for a source in toy CSV format"):
+        load_dataset(path, join_contiguous_episodes=True)
+    other = tmp_path / "point.txt"
+    other.write_text("")
+    with pytest.raises(DatasetError, match="known formats \\(OGBench .npz, Minari, D4RL-style HDF5, toy CSV\\)"):
+        load_dataset(other)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Layering
+
+
+def test_formats_import_only_common():
+    """``sb3_nfhiql.formats`` (and the conversion in ``common/dataset.py``) import nothing above ``common``."""
+    package = Path(formats.__file__).parent
+    files = [*sorted(package.glob("*.py")), package.parent / "common" / "dataset.py"]
+    for file in files:
+        in_common = file.parent.name == "common"
+        allowed = ("sb3_nfhiql.common",) if in_common else ("sb3_nfhiql.common", "sb3_nfhiql.formats")
+        for node in ast.walk(ast.parse(file.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            elif isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            else:
+                continue
+            for name in names:
+                if name == "sb3_nfhiql" or name.startswith("sb3_nfhiql."):
+                    assert name.startswith(allowed), f"{file.name} imports {name}"

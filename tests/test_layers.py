@@ -1,0 +1,74 @@
+"""The layer diagram of docs/DESIGN.md, checked on the source: every import (top-level or inside a function)
+points to the module's own layer or one below, and an algorithm imports another only where it subclasses it."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+
+import pytest
+
+PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "sb3_nfhiql"
+
+# First component below sb3_nfhiql -> layer (docs/DESIGN.md, "Layers").
+LAYERS = {
+    "version": 0, "common": 0,
+    "formats": 1, "envs": 1,
+    "datasets": 2,
+    "nfhiql": 3, "hiql": 3, "gciql": 3, "nfgciql": 3, "gcbc": 3,
+    "evaluation": 4, "deploy": 4,
+    "algos": 5, "hyperparams": 5, "cli": 5, "zoo": 5, "__init__": 5, "__main__": 5,
+}
+ALGORITHMS = {name for name, layer in LAYERS.items() if layer == 3}
+# An algorithm package may import the one its classes subclass (SB3's DDPG(TD3) pattern), and no other.
+PARENTS = {"hiql": "nfhiql", "nfgciql": "gciql"}
+
+
+def _component(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def _imports(path: pathlib.Path) -> list[tuple[int, str]]:
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, a.name) for a in node.names if a.name.startswith("sb3_nfhiql")]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("sb3_nfhiql"):
+            found.append((node.lineno, node.module))
+    return found
+
+
+def _modules() -> list[pathlib.Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_every_module_has_a_layer() -> None:
+    components = {p.relative_to(PACKAGE).parts[0].removesuffix(".py") for p in _modules()}
+    assert components <= set(LAYERS), f"add {sorted(components - set(LAYERS))} to LAYERS and to docs/DESIGN.md"
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_imports_point_down(path: pathlib.Path) -> None:
+    rel = path.relative_to(PACKAGE)
+    own = rel.parts[0].removesuffix(".py")
+    for line, module in _imports(path):
+        target = _component(module)
+        assert LAYERS[target] <= LAYERS[own], f"{rel}:{line} imports {module} (layer {LAYERS[target]} > {LAYERS[own]})"
+        if own in ALGORITHMS and target in ALGORITHMS and target != own:
+            assert PARENTS.get(own) == target, f"{rel}:{line}: algorithm {own} imports sibling {module}"
+
+
+def test_parents_are_real_subclasses() -> None:
+    from sb3_nfhiql.algos import get_algo
+
+    for child, parent in PARENTS.items():
+        assert issubclass(get_algo(child), get_algo(parent))
+
+
+def test_names_are_resolved_through_installed_sources() -> None:
+    """common/ takes env ids and dataset names through what the package root installed."""
+    from sb3_nfhiql.common import sources
+    from sb3_nfhiql.datasets import load_dataset
+
+    assert sources._resolver("dataset_loader") is load_dataset

@@ -1,0 +1,175 @@
+"""Loading never runs code from a file: model zips (manifest, no unpickling), NumPy exports, datasets, YAML."""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import pathlib
+import zipfile
+
+import cloudpickle
+import numpy as np
+import pytest
+import torch as th
+from conftest import point_dataset, small_model
+
+from sb3_nfhiql import HIQL, NFHIQL, DatasetError, load_dataset
+from sb3_nfhiql.common.save_util import MANIFEST_NAME, ManifestError, decode, encode
+from sb3_nfhiql.common.utils import CheckpointError
+from sb3_nfhiql.deploy import NumpyPolicy
+from sb3_nfhiql.hyperparams import HyperparamsError, eval_policy_kwargs, read_hyperparams
+
+
+class Payload:
+    """Unpickling this writes a marker file: the proof that a load ran the file's code."""
+
+    def __init__(self, marker: pathlib.Path) -> None:
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').write('ran')",))
+
+
+def serialized(obj: object) -> dict:
+    return {":type:": "<class 'type'>", ":serialized:": base64.b64encode(cloudpickle.dumps(obj)).decode()}
+
+
+def rewrite(src: pathlib.Path, dst: pathlib.Path, data_edit=None, manifest_edit=None, drop_manifest=False) -> None:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        data = json.loads(zin.read("data"))
+        manifest = json.loads(zin.read(MANIFEST_NAME))
+        if data_edit:
+            data_edit(data)
+        data_bytes = json.dumps(data).encode()
+        if manifest_edit:
+            manifest_edit(manifest, data_bytes)
+        for item in zin.infolist():
+            if item.filename == "data":
+                zout.writestr(item, data_bytes)
+            elif item.filename == MANIFEST_NAME:
+                if not drop_manifest:
+                    zout.writestr(item, json.dumps(manifest))
+            else:
+                zout.writestr(item, zin.read(item.filename))
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory) -> pathlib.Path:
+    path = tmp_path_factory.mktemp("zips") / "model.zip"
+    small_model(point_dataset(num_episodes=4)).learn(3).save(path)
+    return path
+
+
+ENTRIES = ["policy_class", "observation_space", "action_space", "lr_schedule", "sampling", "added_key"]
+
+
+@pytest.mark.parametrize("entry", ENTRIES)
+def test_payload_in_data_does_not_run(saved, tmp_path, entry) -> None:
+    marker = tmp_path / "marker"
+    bad = tmp_path / "bad.zip"
+    rewrite(saved, bad, data_edit=lambda d: d.__setitem__(entry, serialized(Payload(marker))))
+    with pytest.raises(ManifestError, match="manifest and its SB3 'data' entry disagree"):
+        NFHIQL.load(bad)
+    assert not marker.exists()
+
+
+def test_payload_with_a_forged_manifest_does_not_run(saved, tmp_path) -> None:
+    """An author who also rewrites the manifest's hash still cannot make load unpickle: the entry has no plain form."""
+    marker = tmp_path / "marker"
+    bad = tmp_path / "bad.zip"
+
+    def forge(manifest: dict, data_bytes: bytes) -> None:
+        manifest["data_sha256"] = hashlib.sha256(data_bytes).hexdigest()
+
+    rewrite(saved, bad, data_edit=lambda d: d.__setitem__("evil", serialized(Payload(marker))), manifest_edit=forge)
+    with pytest.raises(ManifestError, match="entry 'evil' has no plain-data form"):
+        NFHIQL.load(bad)
+    assert not marker.exists()
+
+    def forge_policy(manifest: dict, data_bytes: bytes) -> None:
+        forge(manifest, data_bytes)
+        manifest["attributes"]["policy_class"] = {"__policy_class__": "os.system"}
+
+    rewrite(saved, bad, manifest_edit=forge_policy)
+    with pytest.raises(ManifestError, match="expected a policy class of an imported module, found 'os.system'"):
+        NFHIQL.load(bad)
+
+
+def test_manifest_names_only_allow_listed_classes() -> None:
+    with pytest.raises(ManifestError, match="allow-listed"):
+        decode({"__class__": "os.system"}, {}, "policy_kwargs")
+    with pytest.raises(ManifestError, match="builtin_function_or_method object"):
+        encode(eval, {})
+    value = {"activation": th.nn.ReLU, "optimizer_class": th.optim.AdamW, "hidden": (8, 8), "low": np.float32(-np.inf)}
+    assert decode(encode(value, {}), {}, "x") == {"activation": th.nn.ReLU, "optimizer_class": th.optim.AdamW,
+                                                  "hidden": (8, 8), "low": -np.inf}
+
+
+def test_zip_without_manifest_needs_allow_pickle(saved, tmp_path) -> None:
+    old = tmp_path / "old.zip"
+    rewrite(saved, old, drop_manifest=True)
+    with pytest.raises(CheckpointError, match=r"old.zip.*no sb3-nfhiql manifest.*allow_pickle=True.*--allow-pickle"):
+        NFHIQL.load(old)
+    with pytest.warns(UserWarning, match="only for files from a source you trust"):
+        model = NFHIQL.load(old, allow_pickle=True)
+    reference = NFHIQL.load(saved)
+    for a, b in zip(model.policy.state_dict().values(), reference.policy.state_dict().values()):
+        assert th.equal(a, b)
+    model.save(tmp_path / "resaved.zip")  # a re-save is safe to load
+    NFHIQL.load(tmp_path / "resaved.zip")
+
+
+def test_wrong_class_is_named(saved) -> None:
+    with pytest.raises(CheckpointError, match="this file holds a NFHIQL model; load it with NFHIQL.load, not HIQL"):
+        HIQL.load(saved)
+
+
+def test_safe_load_keeps_every_attribute(saved, tmp_path) -> None:
+    """The manifest path gives what SB3's unpickling gave: same spaces, sampling, schedule and counters."""
+    safe = NFHIQL.load(saved)
+    rewrite(saved, tmp_path / "pickled.zip", drop_manifest=True)
+    with pytest.warns(UserWarning):
+        pickled = NFHIQL.load(tmp_path / "pickled.zip", allow_pickle=True)
+    for key in ("observation_space", "action_space", "sampling", "num_timesteps", "_n_updates", "policy_kwargs"):
+        assert getattr(safe, key) == getattr(pickled, key), key
+    assert safe.lr_schedule(0.3) == pickled.lr_schedule(0.3)
+    assert type(safe.policy) is type(pickled.policy)
+
+
+def test_callable_schedule_needs_custom_objects(tmp_path) -> None:
+    model = small_model(point_dataset(num_episodes=4), learning_rate=lambda progress: 1e-3 * progress)
+    model.save(tmp_path / "m.zip")
+    with pytest.raises(ManifestError, match="'learning_rate' has no plain-data form.*custom_objects"):
+        NFHIQL.load(tmp_path / "m.zip")
+    loaded = NFHIQL.load(tmp_path / "m.zip", custom_objects={"learning_rate": lambda progress: 1e-3 * progress})
+    assert loaded.lr_schedule(0.5) == pytest.approx(5e-4)
+
+
+def test_yaml_policy_kwargs_cannot_run_code(tmp_path) -> None:
+    marker = tmp_path / "marker"
+    text = f"dict(value_hidden=(8,), x=__import__('os').system('touch {marker}'))"
+    with pytest.raises(HyperparamsError, match="__import__"):
+        eval_policy_kwargs(text)
+    conf = tmp_path / "evil.yml"
+    conf.write_text(f'pointmaze-medium-navigate-v0:\n  policy_kwargs: "{text}"\n')
+    with pytest.raises(HyperparamsError, match="allow-listed names"):
+        read_hyperparams(conf, "pointmaze-medium-navigate-v0", NFHIQL)
+    assert not marker.exists()
+    conf.write_text("pointmaze-medium-navigate-v0: !!python/object/apply:os.system ['true']\n")
+    with pytest.raises(HyperparamsError, match="valid YAML"):
+        read_hyperparams(conf, "pointmaze-medium-navigate-v0", NFHIQL)
+
+
+def test_npz_with_object_arrays_is_refused(tmp_path) -> None:
+    ds = point_dataset(num_episodes=2, length=11)
+    path = tmp_path / "objects.npz"
+    observations = np.empty(len(ds.observations), dtype=object)
+    observations[:] = list(ds.observations)
+    np.savez(path, observations=observations, actions=ds.actions, terminals=ds.terminals)
+    with pytest.raises((DatasetError, ValueError), match="(?i)object|pickle"):
+        load_dataset(path)
+    export = tmp_path / "policy.npz"
+    np.savez(export, __spec__=np.frombuffer(b"{}", np.uint8), w=observations)
+    with pytest.raises(ValueError):
+        NumpyPolicy(export)
