@@ -2,6 +2,10 @@
 
 ``sb3-nfhiql train`` with no argument is the main job: NF-HIQL on pointmaze-medium-navigate with the CPU entry
 of ``zoo_configs/nfhiql.yml``, built-in data generated on first use, evaluated on the 5 tasks.
+
+A mistake in the input (a flag, the YAML file, the dataset, a model zip) is reported as one line,
+``sb3-nfhiql: error: ...``, with exit status 2, before any gradient step or file is written; ``--debug`` (or the
+environment variable ``SB3_NFHIQL_DEBUG=1``) shows the full traceback instead.
 """
 
 from __future__ import annotations
@@ -10,54 +14,171 @@ import argparse
 import json
 import os
 import pathlib
+import shutil
 import sys
 import time
-from typing import Any, Optional, Sequence
+import warnings
+from typing import Any, Callable, NoReturn, Optional, Sequence, TypeVar
 
 import numpy as np
 import yaml
 
+PROG = "sb3-nfhiql"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
 DEFAULT_ALGO = "nfhiql"
+#: Set to 1 (or any value but 0) to see the full traceback of an input error, as ``--debug`` does.
+DEBUG_ENV_VAR = "SB3_NFHIQL_DEBUG"
+TENSORBOARD_INSTALL = 'pip install "sb3-nfhiql[tensorboard]"'
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--algo", default=DEFAULT_ALGO, help="algorithm name (nfhiql, hiql, gciql, nfgciql, gcbc)")
+class MissingExtraError(ModuleNotFoundError):
+    """An optional dependency that a flag needs is not installed (the message names the extra to install)."""
+
+
+#: Exceptions that mean "the input is wrong": reported in one line, exit status 2. Anything else is a bug and keeps
+#: its traceback. The package's own errors (DatasetError, HyperparamsError, CheckpointError, ManifestError) are
+#: ValueError subclasses.
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, TypeError, KeyError, FileNotFoundError, MissingExtraError)
+
+_T = TypeVar("_T")
+
+
+# ---- one-line errors ---------------------------------------------------------------------------------------
+def error_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (a KeyError's message without the quotes ``str`` adds).
+
+    :param exc: the exception
+    """
+    if isinstance(exc, KeyError) and len(exc.args) == 1 and isinstance(exc.args[0], str):
+        text = exc.args[0]
+    else:
+        text = str(exc)
+    text = " ".join(part.strip() for part in text.splitlines() if part.strip())
+    return text or type(exc).__name__
+
+
+def debug_requested(flag: bool = False) -> bool:
+    """Whether input errors should show their traceback: ``--debug`` or ``SB3_NFHIQL_DEBUG`` set (not to 0).
+
+    :param flag: the value of ``--debug``
+    """
+    return bool(flag) or os.environ.get(DEBUG_ENV_VAR, "").strip() not in ("", "0")
+
+
+def run_reporting_errors(fn: Callable[[], _T], prog: str, debug: bool) -> _T | int:
+    """Run ``fn``; an input error (:data:`USER_ERRORS`) prints ``<prog>: error: <message>`` on stderr and gives 2.
+
+    :param fn: the command
+    :param prog: the program name to print
+    :param debug: re-raise instead, so that Python prints the traceback
+    :return: what ``fn`` returns, or 2 after an input error
+    """
+    try:
+        return fn()
+    except USER_ERRORS as exc:
+        if debug:
+            raise
+        print(f"{prog}: error: {error_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def quiet_third_party_notices() -> None:
+    """Drop gymnasium-robotics' import-time notice about its Adroit hand envs, which this package never makes: it
+    is printed on stderr at the first env creation and would precede every one-line error about an env."""
+    try:
+        import farama_notifications
+    except ImportError:
+        return
+    notices = farama_notifications.notifications.get("gymnasium_robotics") or {}
+    for version in [v for v, text in notices.items() if "AdroitHand" in str(text)]:
+        del notices[version]
+
+
+# ---- parser ------------------------------------------------------------------------------------------------
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults in the help, except None and False, whose meaning the help text itself says."""
+
+    def _get_help_string(self, action: argparse.Action) -> Optional[str]:
+        # Identity, not equality: a default of 0 (``--seed``) is shown, though 0 == False.
+        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _MainHelpFormatter(argparse.RawDescriptionHelpFormatter, _HelpFormatter):
+    """The main parser's: its description is the module docstring, already broken into lines."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its errors on one line, as the other input errors (argparse prints the usage too)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{PROG}: error: {message} (see: {self.prog} --help)\n")
+
+
+def _add_debug(p: argparse.ArgumentParser, default: Any) -> None:
+    # On the main parser and on every subcommand, so that it may come before or after the command; SUPPRESS on the
+    # subcommands keeps them from overwriting a --debug given before the command.
+    p.add_argument("--debug", action="store_true", default=default,
+                   help=f"show the full traceback of an input error (or set {DEBUG_ENV_VAR}=1)")
+
+
+def _add_common(p: argparse.ArgumentParser, default_episodes: str) -> None:
+    from sb3_nfhiql.algos import ALGO_PATHS
+
+    p.add_argument("--algo", default=DEFAULT_ALGO, help=f"algorithm name, one of {', '.join(ALGO_PATHS)}")
     p.add_argument("--env", default=None, help=f"env / dataset id (default {DEFAULT_ENV})")
     p.add_argument("-f", "--log-folder", default="logs", help="root of the runs")
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"], help="torch device")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
-    p.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation task")
-    p.add_argument("--n-eval-envs", type=int, default=None, help="envs per evaluation task (default: one per episode, up to 10)")
+    p.add_argument("--eval-episodes", type=int, default=None,
+                   help=f"episodes per evaluation task (default: {default_episodes})")
+    p.add_argument("--n-eval-envs", type=int, default=None,
+                   help="envs per evaluation task (default: one per episode, up to 10)")
     p.add_argument("--eval-env-kwargs", type=str, nargs="*", default=None, help="key:value passed to the eval env")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-v", "--verbose", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("-v", "--verbose", type=int, default=1, help="0: quiet, 1: log lines and progress")
+    _add_debug(p, argparse.SUPPRESS)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-nfhiql", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command")
+    """The ``sb3-nfhiql`` parser: ``train``, ``enjoy`` (alias ``eval``), ``generate``, ``plot``."""
+    from sb3_nfhiql.datasets import BUILTIN_DATASETS
 
-    train = sub.add_parser("train", help="train an agent from an offline dataset")
-    _add_common(train)
+    parser = _Parser(prog=PROG, description=__doc__, formatter_class=_MainHelpFormatter)
+    _add_debug(parser, False)
+    sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot}")
+
+    train = sub.add_parser("train", help="train an agent from an offline dataset", formatter_class=_HelpFormatter,
+                           description="Train an agent from an offline dataset into LOG_FOLDER/ALGO/ENV_N.")
+    _add_common(train, "the YAML entry's eval_episodes, else 10")
     train.add_argument("-conf", "--conf-file", default=None, help="YAML hyperparameters (default zoo_configs/ALGO.yml)")
     train.add_argument("--preset", default=None, help="entry ENV@PRESET of the YAML file (cpu, authors); "
                        "default: 'cpu' when --env is not given (the main job), else the ENV entry")
-    train.add_argument("--dataset", default=None, help="dataset path or built-in name (default: the env's built-in)")
+    train.add_argument("--dataset", default=None,
+                       help=f"dataset path or built-in name ({', '.join(BUILTIN_DATASETS)}); default: the YAML "
+                       "entry's dataset, else the env's built-in")
     train.add_argument("--dataset-fraction", type=float, default=None, help="keep this share of the episodes")
     train.add_argument("--dataset-episodes", type=int, default=None, help="episodes of a generated built-in dataset")
-    train.add_argument("-n", "--n-timesteps", type=int, default=None, help="gradient steps (overrides the YAML)")
-    train.add_argument("--eval-freq", type=int, default=None, help="evaluate every N gradient steps (<= 0: never)")
+    train.add_argument("-n", "--n-timesteps", type=int, default=None, help="gradient steps (default: the YAML's)")
+    train.add_argument("--eval-freq", type=int, default=None,
+                       help="evaluate every N gradient steps (<= 0: never; default: a quarter of the run)")
     train.add_argument("--save-freq", type=int, default=-1, help="checkpoint every N gradient steps (<= 0: never)")
-    train.add_argument("--log-interval", type=int, default=None, help="gradient steps between log lines")
-    train.add_argument("-tb", "--tensorboard-log", default=None, help="TensorBoard folder")
-    train.add_argument("-params", "--hyperparams", type=str, nargs="+", default=None, help="key:value overrides")
+    train.add_argument("--log-interval", type=int, default=None,
+                       help="gradient steps between log lines (default: a twentieth of the run, at most 5000)")
+    train.add_argument("-tb", "--tensorboard-log", default=None,
+                       help=f"TensorBoard folder (needs tensorboard: {TENSORBOARD_INSTALL})")
+    train.add_argument("-params", "--hyperparams", type=str, nargs="+", default=None,
+                       help="key:value overrides of the YAML entry")
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     train.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation")
 
-    enjoy = sub.add_parser("enjoy", aliases=["eval"], help="evaluate a trained run with OGBench's protocol")
-    _add_common(enjoy)
-    enjoy.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
+    enjoy = sub.add_parser("enjoy", aliases=["eval"], help="evaluate a trained run with OGBench's protocol",
+                           formatter_class=_HelpFormatter,
+                           description="Evaluate a trained run (the latest that holds the model, or --exp-id N) "
+                           "or a model zip (--model).")
+    _add_common(enjoy, "50")
+    enjoy.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest that holds the model)")
     enjoy.add_argument("--load-best", action="store_true", help="load best_model.zip")
     enjoy.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_N_steps.zip")
     enjoy.add_argument("--model", default=None, help="path of a model zip (instead of a run folder)")
@@ -67,57 +188,236 @@ def build_parser() -> argparse.ArgumentParser:
                        help="load a zip without a manifest (sb3-nfhiql <= 0.3.0) by unpickling it: this runs any "
                        "code the file holds, so only for files from a source you trust")
 
-    gen = sub.add_parser("generate", help="generate a built-in dataset into the cache")
-    gen.add_argument("--env", default=DEFAULT_ENV, help="built-in dataset name")
-    gen.add_argument("--split", default="train", choices=["train", "val"])
-    gen.add_argument("--num-episodes", type=int, default=None)
-    gen.add_argument("--episode-length", type=int, default=None)
-    gen.add_argument("--seed", type=int, default=0)
-    gen.add_argument("--n-workers", type=int, default=1)
-    gen.add_argument("--cache-dir", default=None)
+    gen = sub.add_parser("generate", help="generate a built-in dataset into the cache", formatter_class=_HelpFormatter,
+                         description=f"Generate a built-in dataset into the cache. Built-in datasets: "
+                         f"{', '.join(BUILTIN_DATASETS)}.")
+    gen.add_argument("--env", default=DEFAULT_ENV, help=f"built-in dataset name, one of {', '.join(BUILTIN_DATASETS)}")
+    gen.add_argument("--split", default="train", choices=["train", "val"], help="which split to generate")
+    gen.add_argument("--num-episodes", type=int, default=None, help="episodes (default: 1000 for train, 100 for val)")
+    gen.add_argument("--episode-length", type=int, default=None, help="rows per episode (default: 1001)")
+    gen.add_argument("--seed", type=int, default=0, help="generation seed")
+    gen.add_argument("--n-workers", type=int, default=1, help="processes generating episodes")
+    gen.add_argument("--cache-dir", default=None,
+                     help="cache folder (default: $SB3_NFHIQL_DATA_DIR, else ~/.cache/sb3_nfhiql/datasets)")
+    _add_debug(gen, argparse.SUPPRESS)
 
-    plot = sub.add_parser("plot", help="plot success vs gradient steps of one or several runs")
+    plot = sub.add_parser("plot", help="plot success vs gradient steps of one or several runs",
+                          formatter_class=_HelpFormatter)
     plot.add_argument("runs", nargs="+", help="run folders (holding evaluations.npz)")
-    plot.add_argument("-o", "--output", default="learning_curve.png")
-    plot.add_argument("--title", default=None)
+    plot.add_argument("-o", "--output", default="learning_curve.png", help="image file to write")
+    plot.add_argument("--title", default=None, help="plot title")
+    _add_debug(plot, argparse.SUPPRESS)
     return parser
 
 
-# ---- helpers ----------------------------------------------------------------------------------------------
+# ---- checks ------------------------------------------------------------------------------------------------
+def _check_int(flag: str, value: Optional[int], minimum: int) -> None:
+    # argparse has made it an int; what it cannot know is the range (a 0 would otherwise be read as "unset").
+    if value is not None and value < minimum:
+        raise ValueError(f"{flag}: expected an integer >= {minimum}, found {value}")
+
+
+def _check_device(device: str) -> None:
+    if device == "cuda":
+        import torch as th
+
+        if not th.cuda.is_available():
+            raise ValueError("--device: expected 'auto' or 'cpu' on this machine, found 'cuda' (no CUDA device)")
+
+
+def _check_folder(flag: str, folder: str) -> None:
+    # The folder is made only when training starts: a file in its place would fail there, after the dataset load.
+    path = pathlib.Path(folder)
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise ValueError(f"{flag}: expected a folder, found a file at {str(p)!r}")
+            return
+
+
 def _set_threads(threads: Optional[int]) -> None:
+    _check_int("--threads", threads, 1)
     if threads is not None:
         import torch as th
 
-        if threads < 1:
-            raise ValueError(f"--threads: expected an integer >= 1, found {threads}")
         th.set_num_threads(threads)
 
 
-def _kv(items: Optional[list[str]]) -> dict[str, Any]:
-    from sb3_nfhiql.hyperparams import parse_overrides
+def _kv(items: Optional[list[str]], flag: str) -> dict[str, Any]:
+    from sb3_nfhiql.hyperparams import HyperparamsError, parse_overrides
 
+    for item in items or []:
+        if ":" not in item:  # parse_overrides would name -params whatever flag the pair came from
+            raise HyperparamsError(f"{flag}: expected key:value, found {item!r}")
     return parse_overrides(items)
 
 
+def require_tensorboard(folder: str) -> None:
+    """Raise :class:`MissingExtraError` when TensorBoard logging cannot work (SB3's writer needs tensorboard).
+
+    :param folder: the ``-tb`` folder, for the message
+    """
+    try:
+        from torch.utils.tensorboard import SummaryWriter  # noqa: F401  (what SB3's TensorBoard writer imports)
+    except ImportError as exc:
+        raise MissingExtraError(
+            f"-tb/--tensorboard-log {folder!r}: expected the tensorboard package, found it not installed; "
+            f"install it with: {TENSORBOARD_INSTALL}"
+        ) from exc
+
+
+def _space_width(space: Any, key: Optional[str] = None) -> Optional[int]:
+    from gymnasium import spaces
+
+    if key is not None:
+        if not isinstance(space, spaces.Dict) or key not in space.spaces:
+            return None
+        space = space[key]
+    shape = getattr(space, "shape", None)
+    return int(np.prod(shape)) if shape else None
+
+
+def goal_env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Optional[int]]:
+    """The observation, goal and action widths of the goal env ``env_id`` (made once, then closed).
+
+    :param env_id: goal env id
+    :param env_kwargs: arguments of :func:`sb3_nfhiql.envs.make_goal_env`, as the evaluation will pass them
+    :return: ``{"observation": ..., "goal": ..., "action": ...}``
+    """
+    import gymnasium as gym
+
+    from sb3_nfhiql.envs import make_goal_env
+
+    # A probe: the warnings of building the env (gymnasium's float32 casts of the cube envs' bounds, raised when
+    # action_space is first read) come again when the evaluation builds it; here they would only bury the error.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            env = make_goal_env(env_id, **env_kwargs)
+        except gym.error.Error as exc:  # gymnasium's own errors (unregistered id, bad version) are no ValueError
+            raise ValueError(f"--env: cannot make the goal env {env_id!r} with {env_kwargs}: {exc}") from exc
+        try:
+            return {
+                "observation": _space_width(env.observation_space, "observation"),
+                "goal": _space_width(env.observation_space, "desired_goal"),
+                "action": _space_width(env.action_space),
+            }
+        finally:
+            env.close()
+
+
+def check_widths(kind: str, what: str, found: dict[str, Optional[int]], env_id: str,
+                 env: dict[str, Optional[int]]) -> None:
+    """Raise ``ValueError`` naming every width of ``what`` (a dataset or a model) that differs from the env's.
+
+    :param kind: ``"dataset"`` or ``"model"``, as the message names the found widths
+    :param what: the thing checked, as the message names it (``dataset 'x.npz' (x)``)
+    :param found: its observation, goal and action widths
+    :param env_id: the env's id
+    :param env: the env's widths (:func:`goal_env_widths`)
+    """
+    wrong = [
+        f"{key} width: expected {env[key]} (the env's), found {found[key]} (the {kind}'s)"
+        for key in ("observation", "goal", "action")
+        if env.get(key) is not None and found.get(key) != env[key]
+    ]
+    if not wrong:
+        return
+    hint = "train on a dataset recorded in that env, or pass --env with the env the dataset was recorded in"
+    if kind == "model":
+        hint = "pass --env with the env the model was trained on"
+    elif all(w.startswith("goal") for w in wrong):
+        hint += " (dataset_kwargs: goal_indices in the YAML entry chooses the goal columns of the observation)"
+    raise ValueError(f"{what} does not fit the env {env_id!r}: {'; '.join(wrong)}; {hint}")
+
+
+# ---- run folders -------------------------------------------------------------------------------------------
+def _run_ids(root: pathlib.Path, env_id: str) -> list[int]:
+    return sorted(
+        int(p.name.rsplit("_", 1)[1])
+        for p in root.glob(f"{env_id}_*")
+        if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit() and p.name.rsplit("_", 1)[0] == env_id
+    )
+
+
 def next_run_dir(log_folder: str, algo: str, env_id: str) -> pathlib.Path:
-    """rl-zoo's ``LOG/ALGO/ENV_N`` with N one more than the latest."""
+    """rl-zoo's ``LOG/ALGO/ENV_N`` with N one more than the latest (not created here)."""
     root = pathlib.Path(log_folder) / algo
-    ids = [int(p.name.rsplit("_", 1)[1]) for p in root.glob(f"{env_id}_*") if p.name.rsplit("_", 1)[1].isdigit()]
-    return root / f"{env_id}_{max(ids, default=0) + 1}"
+    return root / f"{env_id}_{max(_run_ids(root, env_id), default=0) + 1}"
 
 
-def find_run_dir(log_folder: str, algo: str, env_id: str, exp_id: int = 0) -> pathlib.Path:
+def claim_run_dir(log_folder: str, algo: str, env_id: str) -> tuple[pathlib.Path, list[pathlib.Path]]:
+    """Create the next run folder; ``(folder, the parent folders created for it)``.
+
+    :param log_folder: root of the runs
+    :param algo: algorithm name
+    :param env_id: env id
+    """
+    while True:
+        run = next_run_dir(log_folder, algo, env_id)
+        created = [p for p in (run.parent, *run.parent.parents) if not p.exists()]
+        try:
+            # exist_ok=False: two runs started at once must not share a folder; the loser takes the next number.
+            run.mkdir(parents=True, exist_ok=False)
+        except FileExistsError:
+            if run.is_dir():
+                continue
+            raise  # a file where a folder should be: trying the next number would not help
+        return run, created
+
+
+def holds_saved_model(run_dir: pathlib.Path) -> bool:
+    """Whether the run folder holds a model zip (final, best or checkpoint): then a failed run keeps its folder."""
+    return any(p.is_file() for p in run_dir.glob("*.zip"))
+
+
+def _discard_run_dir(run_dir: pathlib.Path, created: Sequence[pathlib.Path]) -> None:
+    shutil.rmtree(run_dir, ignore_errors=True)
+    for folder in created:  # deepest first; only the ones this run created, and only while empty
+        try:
+            folder.rmdir()
+        except OSError:
+            break
+
+
+def model_file_name(env_id: str, load_best: bool = False, load_checkpoint: Optional[int] = None) -> str:
+    """The zip ``enjoy`` loads from a run folder: ``ENV.zip``, ``best_model.zip`` or ``rl_model_N_steps.zip``."""
+    if load_checkpoint is not None:
+        return f"rl_model_{load_checkpoint}_steps.zip"
+    return "best_model.zip" if load_best else f"{env_id}.zip"
+
+
+def find_run_dir(
+    log_folder: str, algo: str, env_id: str, exp_id: int = 0, model_file: Optional[str] = None
+) -> pathlib.Path:
+    """The run folder ``LOG/ALGO/ENV_<exp_id>``, or with ``exp_id`` 0 the latest one holding ``model_file``.
+
+    :param log_folder: root of the runs
+    :param algo: algorithm name
+    :param env_id: env id
+    :param exp_id: run number, 0 for the latest
+    :param model_file: the zip that must be in the run (None: any run folder will do)
+    """
     root = pathlib.Path(log_folder) / algo
+    ids = _run_ids(root, env_id)
     if exp_id > 0:
         run = root / f"{env_id}_{exp_id}"
-    else:
-        ids = [int(p.name.rsplit("_", 1)[1]) for p in root.glob(f"{env_id}_*") if p.name.rsplit("_", 1)[1].isdigit()]
-        if not ids:
-            raise FileNotFoundError(f"--log-folder: expected runs {root}/{env_id}_N, found none")
-        run = root / f"{env_id}_{max(ids)}"
-    if not run.is_dir():
-        raise FileNotFoundError(f"--exp-id: expected a run folder {run}, found none")
-    return run
+        if not run.is_dir():
+            raise FileNotFoundError(
+                f"--exp-id: expected a run folder {run}, found none (runs there: {[f'{env_id}_{i}' for i in ids]})"
+            )
+        if model_file is not None and not (run / model_file).is_file():
+            zips = sorted(p.name for p in run.glob("*.zip"))
+            raise FileNotFoundError(f"--exp-id {exp_id}: expected {run / model_file}, found no such file "
+                                    f"(the run holds {zips or 'no model zip'})")
+        return run
+    for i in reversed(ids):
+        run = root / f"{env_id}_{i}"
+        if model_file is None or (run / model_file).is_file():
+            return run
+    what = f"{root}/{env_id}_N" + (f"/{model_file}" if model_file else "")
+    found = f"run folders without it: {[f'{env_id}_{i}' for i in ids]}" if ids else "no run folder"
+    raise FileNotFoundError(f"--log-folder {log_folder!r}: expected a run {what}, found {found}")
 
 
 def success_table(result: Any) -> str:
@@ -129,18 +429,21 @@ def success_table(result: Any) -> str:
     return "\n".join(lines)
 
 
-def plot_runs(runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: Optional[str] = None) -> pathlib.Path:
+def plot_runs(
+    runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: Optional[str] = None
+) -> pathlib.Path:
     """Success rate vs gradient steps from each run's ``evaluations.npz`` into a PNG."""
+    paths = [pathlib.Path(run) / "evaluations.npz" for run in runs]
+    for path in paths:  # every input is checked before matplotlib is imported or anything is drawn
+        if not path.is_file():
+            raise FileNotFoundError(f"runs: expected {path}, found no file")
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for run in runs:
-        path = pathlib.Path(run) / "evaluations.npz"
-        if not path.exists():
-            raise FileNotFoundError(f"runs: expected {path}, found no file")
+    for run, path in zip(runs, paths):
         data = np.load(path, allow_pickle=False)
         success = 100 * np.asarray(data["successes"], float).mean(axis=1)
         ax.plot(data["timesteps"], success, marker="o", label=pathlib.Path(run).name)
@@ -153,78 +456,162 @@ def plot_runs(runs: Sequence[os.PathLike | str], output: os.PathLike | str, titl
     fig.tight_layout()
     output = pathlib.Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(output, dpi=120)
-    plt.close(fig)
+    try:
+        fig.savefig(output, dpi=120)
+    finally:
+        plt.close(fig)
     return output
 
 
-# ---- commands ---------------------------------------------------------------------------------------------
+def _plain(value: Any) -> Any:
+    """``value`` as YAML plain data: ``-params`` may give classes (``nn.ReLU``), which ``safe_dump`` refuses."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return repr(value)
+
+
+# ---- commands ----------------------------------------------------------------------------------------------
 def train(args: argparse.Namespace) -> pathlib.Path:
+    """``sb3-nfhiql train``: every check, then the dataset, then the run folder, then training.
+
+    :param args: the parsed ``train`` arguments
+    :return: the run folder
+    """
     from stable_baselines3.common.callbacks import CheckpointCallback
-    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.logger import Logger, make_output_format
 
     from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.datasets import load_dataset
+    from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path, load_dataset
     from sb3_nfhiql.evaluation import GoalEvalCallback, evaluate_goal_reaching
-    from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
+    from sb3_nfhiql.hyperparams import HyperparamsError, default_config_path, read_hyperparams
 
     started = time.time()
+    # 1. The flags, the YAML entry and the installed extras: cheap, so before anything slow.
+    _check_int("-n/--n-timesteps", args.n_timesteps, 1)
+    _check_int("--eval-episodes", args.eval_episodes, 1)
+    _check_int("--n-eval-envs", args.n_eval_envs, 1)
+    _check_int("--log-interval", args.log_interval, 1)
+    _check_int("--dataset-episodes", args.dataset_episodes, 1)
+    if args.dataset_fraction is not None and not 0.0 < args.dataset_fraction <= 1.0:
+        raise ValueError(f"--dataset-fraction: expected a number in (0, 1], found {args.dataset_fraction}")
+    _check_device(args.device)
     _set_threads(args.threads)
+    _check_folder("-f/--log-folder", args.log_folder)
+    if args.tensorboard_log is not None:
+        _check_folder("-tb/--tensorboard-log", args.tensorboard_log)
     env_id = args.env or DEFAULT_ENV
     preset = args.preset if args.preset is not None else ("cpu" if args.env is None else "reference")
     algo_cls = get_algo(args.algo)
     conf = pathlib.Path(args.conf_file) if args.conf_file else default_config_path(args.algo)
-    # Everything the user wrote is checked before any data is generated or loaded.
-    hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=_kv(args.hyperparams))
-    eval_env_kwargs = {**hp.env_kwargs, **_kv(args.eval_env_kwargs)}
+    overrides = _kv(args.hyperparams, "-params")
+    hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
+    cli_eval_env_kwargs = _kv(args.eval_env_kwargs, "--eval-env-kwargs")
+    eval_env_kwargs = {**hp.env_kwargs, **cli_eval_env_kwargs}
     n_timesteps = args.n_timesteps if args.n_timesteps is not None else hp.n_timesteps
     eval_freq = args.eval_freq if args.eval_freq is not None else max(n_timesteps // 4, 1)
-    eval_episodes = args.eval_episodes if args.eval_episodes is not None else int(hp.raw.get("eval_episodes", 10))
-    n_eval_envs = args.n_eval_envs or min(eval_episodes, 10)
+    eval_episodes = args.eval_episodes if args.eval_episodes is not None else hp.raw.get("eval_episodes", 10)
+    if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
+        raise HyperparamsError(f"{conf}[{hp.entry!r}].eval_episodes: expected an integer >= 1, found {eval_episodes!r}")
+    n_eval_envs = args.n_eval_envs if args.n_eval_envs is not None else min(eval_episodes, 10)
+    log_interval = args.log_interval if args.log_interval is not None else max(min(n_timesteps // 20, 5000), 1)
+    if args.tensorboard_log is not None:
+        require_tensorboard(args.tensorboard_log)
 
-    run_dir = next_run_dir(args.log_folder, args.algo, env_id)
-    params_dir = run_dir / env_id
-    params_dir.mkdir(parents=True, exist_ok=True)
-    (params_dir / "config.yml").write_text(yaml.safe_dump({**hp.raw, "entry": hp.entry}, sort_keys=True))
-    # env_kwargs as rl-zoo's enjoy reads them from args.yml
-    saved_args = {**{k: v for k, v in sorted(vars(args).items()) if k != "func"}, "env_kwargs": hp.env_kwargs or None}
-    (params_dir / "args.yml").write_text(yaml.safe_dump(saved_args))
-    print(f"Run folder: {run_dir}  (entry {hp.entry!r} of {conf})")
-
-    source = args.dataset or hp.dataset or env_id
     dataset_kwargs = dict(hp.algo_kwargs.pop("dataset_kwargs", {}) or {})
-    episodes = args.dataset_episodes or dataset_kwargs.pop("generate_episodes", None)
-    from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path
-
+    source = args.dataset or hp.dataset or env_id
+    yaml_episodes = dataset_kwargs.pop("generate_episodes", None)  # never a reader option: always taken out
+    episodes = args.dataset_episodes if args.dataset_episodes is not None else yaml_episodes
     if episodes is not None and source not in BUILTIN_DATASETS:
-        raise ValueError(f"--dataset-episodes: expected a built-in dataset name, found {source!r}")
-    if source in BUILTIN_DATASETS:
+        where = ("--dataset-episodes" if args.dataset_episodes is not None
+                 else f"{conf}[{hp.entry!r}].dataset_kwargs.generate_episodes")
+        raise ValueError(f"{where}: expected a built-in dataset to generate ({', '.join(BUILTIN_DATASETS)}), "
+                         f"found the dataset {source!r}")
+
+    # 2. The evaluation env's spaces, before the dataset (possibly generated, minutes) so that a wrong env id fails
+    # at once. Skipped only when no evaluation will ever run (--eval-freq <= 0 and --no-final-eval): then no env is
+    # needed, and the env id may name nothing that can be made.
+    env_widths = None
+    if eval_freq > 0 or not args.no_final_eval:
+        env_widths = goal_env_widths(env_id, eval_env_kwargs)
+
+    # 3. The dataset, checked against the env: a dataset of another env would train, save and then crash at the
+    # first evaluation.
+    source_path: Optional[str] = None
+    if isinstance(source, str) and source in BUILTIN_DATASETS and not pathlib.Path(source).exists():
         # Generated on first use, by as many processes as there are cores.
-        source = builtin_dataset_path(source, num_episodes=episodes, n_workers=min(os.cpu_count() or 1, 4), verbose=args.verbose)
-    dataset = load_dataset(source, fraction=args.dataset_fraction, seed=args.seed, **dataset_kwargs)
+        source_path = str(builtin_dataset_path(source, num_episodes=episodes, n_workers=min(os.cpu_count() or 1, 4),
+                                               verbose=args.verbose))
+    dataset = load_dataset(source_path or source, fraction=args.dataset_fraction, seed=args.seed, **dataset_kwargs)
+    if env_widths is not None:
+        found = {"observation": dataset.obs_dim, "goal": dataset.goal_dim, "action": dataset.action_dim}
+        check_widths("dataset", f"dataset {source!r} ({dataset.name})", found, env_id, env_widths)
     print(f"Dataset: {dataset!r}")
 
-    model = algo_cls(
-        hp.policy, env=None, dataset=dataset, seed=args.seed, device=args.device, verbose=args.verbose,
-        tensorboard_log=args.tensorboard_log, **hp.algo_kwargs,
-    )
-    formats = ["stdout", "csv"] + (["tensorboard"] if _has_tensorboard() else [])
-    model.set_logger(configure(str(run_dir), formats if args.verbose else ["csv"]))
-
-    callbacks: list[Any] = []
-    if eval_freq > 0:
-        callbacks.append(
-            GoalEvalCallback(
-                env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=args.seed,
-                env_kwargs=eval_env_kwargs, best_model_save_path=run_dir, log_path=run_dir, verbose=args.verbose,
-            )
+    # 4. The model: a bad hyperparameter value is refused by its constructor, still before the folder exists.
+    try:
+        model = algo_cls(
+            hp.policy, env=None, dataset=dataset, seed=args.seed, device=args.device, verbose=args.verbose,
+            tensorboard_log=args.tensorboard_log, **hp.algo_kwargs,
         )
-    if args.save_freq > 0:
-        callbacks.append(CheckpointCallback(save_freq=args.save_freq, save_path=str(run_dir), name_prefix="rl_model"))
-    log_interval = args.log_interval or max(min(n_timesteps // 20, 5000), 1)
-    model.learn(n_timesteps, callback=callbacks, log_interval=log_interval, progress_bar=not args.no_progress)
-    model.save(run_dir / f"{env_id}.zip")
-    print(f"Saved {run_dir / (env_id + '.zip')}")
+    except AssertionError as exc:
+        # SB3 checks some constructor arguments with assert (learning_rate: "must be a float or a callable"): at this
+        # point, before any step, that is a value of the entry or of -params, not a bug.
+        raise HyperparamsError(f"{conf}[{hp.entry!r}]: {algo_cls.__name__} refused a value: {exc}") from exc
+
+    # 5. Training starts: the run folder exists from here on, and goes away again if nothing was saved in it.
+    run_dir, created = claim_run_dir(args.log_folder, args.algo, env_id)
+    tb_dir: Optional[pathlib.Path] = None
+    logger: Optional[Logger] = None
+    try:
+        params_dir = run_dir / env_id
+        params_dir.mkdir(parents=True, exist_ok=True)
+        config = _run_config(args, hp, conf, preset, overrides, n_timesteps, eval_freq, eval_episodes, n_eval_envs,
+                             log_interval, source, source_path, episodes, cli_eval_env_kwargs, eval_env_kwargs)
+        (params_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=True))
+        # env_kwargs as rl-zoo's enjoy reads them from args.yml
+        saved_args = {**{k: v for k, v in sorted(vars(args).items()) if k != "func"},
+                      "env_kwargs": _plain(hp.env_kwargs) or None}
+        (params_dir / "args.yml").write_text(yaml.safe_dump(saved_args))
+        print(f"Run folder: {run_dir}  (entry {hp.entry!r} of {conf})")
+
+        formats = [make_output_format(f, str(run_dir)) for f in (["stdout", "csv"] if args.verbose else ["csv"])]
+        if args.tensorboard_log is not None:
+            # rl-zoo's layout: TB/ENV/ALGO_N, N the run folder's number.
+            tb_dir = pathlib.Path(args.tensorboard_log) / env_id / f"{args.algo}_{run_dir.name.rsplit('_', 1)[1]}"
+            formats.append(make_output_format("tensorboard", str(tb_dir)))
+        logger = Logger(str(run_dir), formats)
+        model.set_logger(logger)
+
+        callbacks: list[Any] = []
+        if eval_freq > 0:
+            callbacks.append(
+                GoalEvalCallback(
+                    env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=args.seed,
+                    env_kwargs=eval_env_kwargs, best_model_save_path=run_dir, log_path=run_dir, verbose=args.verbose,
+                )
+            )
+        if args.save_freq > 0:
+            callbacks.append(
+                CheckpointCallback(save_freq=args.save_freq, save_path=str(run_dir), name_prefix="rl_model")
+            )
+        model.learn(n_timesteps, callback=callbacks, log_interval=log_interval, progress_bar=not args.no_progress)
+        model.save(run_dir / f"{env_id}.zip")
+        print(f"Saved {run_dir / (env_id + '.zip')}")
+    except BaseException:
+        # Nothing to load from it: an empty folder would only be picked by `enjoy` as "the latest run".
+        if not holds_saved_model(run_dir):
+            if logger is not None:
+                logger.close()  # stops TensorBoard's writer thread, which would recreate its folder
+            _discard_run_dir(run_dir, created)
+            if tb_dir is not None:
+                shutil.rmtree(tb_dir, ignore_errors=True)
+        raise
 
     summary: dict[str, Any] = {"run": str(run_dir), "n_timesteps": n_timesteps, "train_seconds": time.time() - started}
     if (run_dir / "evaluations.npz").exists():
@@ -243,46 +630,161 @@ def train(args: argparse.Namespace) -> pathlib.Path:
         summary["final_eval"] = result.as_dict()
     summary["total_seconds"] = time.time() - started
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    model.logger.close()
     print(f"Done in {summary['total_seconds']:.0f} s")
     return run_dir
 
 
-def _has_tensorboard() -> bool:
+def _run_config(
+    args: argparse.Namespace,
+    hp: Any,
+    conf: pathlib.Path,
+    preset: str,
+    overrides: dict[str, Any],
+    n_timesteps: int,
+    eval_freq: int,
+    eval_episodes: int,
+    n_eval_envs: int,
+    log_interval: int,
+    source: str,
+    source_path: Optional[str],
+    episodes: Optional[int],
+    cli_eval_env_kwargs: dict[str, Any],
+    eval_env_kwargs: dict[str, Any],
+) -> dict[str, Any]:
+    """What ``config.yml`` records: the YAML entry's keys (``-params`` already merged in) with the values the run
+    used, plus what the command line set; ``set_by_cli`` lists the keys whose value came from a flag.
+
+    :param args: the parsed ``train`` arguments
+    :param hp: the resolved entry
+    :param conf: the YAML file read
+    :param preset: the preset used
+    :param overrides: the ``-params`` values
+    :param n_timesteps: gradient steps of the run
+    :param eval_freq: evaluation period
+    :param eval_episodes: episodes per evaluation task
+    :param n_eval_envs: envs per evaluation task
+    :param log_interval: steps between log lines
+    :param source: the dataset as named
+    :param source_path: the generated file of a built-in dataset, if any
+    :param episodes: episodes of a generated built-in dataset, if set
+    :param cli_eval_env_kwargs: ``--eval-env-kwargs``
+    :param eval_env_kwargs: the evaluation env's arguments (YAML ``env_kwargs`` updated with the flag's)
+    """
+    config: dict[str, Any] = {**_plain(hp.raw), "entry": hp.entry, "conf_file": str(conf), "preset": preset}
+    config.update(
+        n_timesteps=n_timesteps, eval_freq=eval_freq, eval_episodes=eval_episodes, n_eval_envs=n_eval_envs,
+        save_freq=args.save_freq, log_interval=log_interval, seed=args.seed, dataset=str(source),
+    )
+    cli_set = {
+        "n_timesteps": args.n_timesteps, "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
+        "n_eval_envs": args.n_eval_envs, "log_interval": args.log_interval, "dataset": args.dataset,
+        "dataset_fraction": args.dataset_fraction, "dataset_episodes": args.dataset_episodes,
+        "tensorboard_log": args.tensorboard_log, "eval_env_kwargs": args.eval_env_kwargs or None,
+    }
+    set_by_cli = {k for k, v in cli_set.items() if v is not None}
+    set_by_cli |= set(overrides)
+    if args.save_freq != -1:
+        set_by_cli.add("save_freq")
+    if args.seed != 0:
+        set_by_cli.add("seed")
+    if source_path is not None:
+        config["dataset_path"] = source_path
+    if args.dataset_fraction is not None:
+        config["dataset_fraction"] = args.dataset_fraction
+    if episodes is not None:
+        config["dataset_episodes"] = episodes
+    if args.tensorboard_log is not None:
+        config["tensorboard_log"] = args.tensorboard_log
+    if cli_eval_env_kwargs:
+        # env_kwargs stays the YAML's (training and evaluation envs, read back by `enjoy`); these were for evaluation.
+        config["eval_env_kwargs"] = _plain(eval_env_kwargs)
+    config["set_by_cli"] = sorted(set_by_cli)
+    return config
+
+
+def _algo_name_of_zip(path: pathlib.Path) -> Optional[str]:
+    """The registry name (``nfhiql``, ...) of the algorithm whose manifest a zip holds; None when it has none."""
+    import zipfile
+
+    from sb3_nfhiql.algos import ALGO_PATHS
+    from sb3_nfhiql.common import save_util
+
     try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        return False
-    return True
+        with zipfile.ZipFile(path) as zf:
+            manifest = save_util.read_manifest(zf)
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None
+    by_class = {cls: name for name, (_, cls) in ALGO_PATHS.items()}
+    return by_class.get((manifest or {}).get("algorithm"))
+
+
+def load_model(algo: str, path: pathlib.Path, device: str = "auto", allow_pickle: bool = False) -> Any:
+    """Load a model zip with the algorithm ``algo``; a zip of another registered algorithm names the ``--algo``
+    that loads it.
+
+    :param algo: registry name of the algorithm
+    :param path: the zip
+    :param device: torch device
+    :param allow_pickle: load a zip without a manifest by unpickling it
+    """
+    from sb3_nfhiql.algos import get_algo
+    from sb3_nfhiql.common.utils import CheckpointError
+
+    algo_cls = get_algo(algo)
+    if not path.is_file():
+        raise FileNotFoundError(f"--model: expected a model zip, found {'a folder' if path.is_dir() else 'no file'} "
+                                f"at {str(path)!r}")
+    try:
+        return algo_cls.load(path, device=device, allow_pickle=allow_pickle)
+    except CheckpointError as exc:
+        other = _algo_name_of_zip(path)
+        if other is not None and other != algo.lower():
+            raise CheckpointError(f"{exc} (on the command line: --algo {other})") from exc
+        raise
 
 
 def enjoy(args: argparse.Namespace) -> Any:
+    """``sb3-nfhiql enjoy``: load a run's model (or ``--model``), check it against the env, evaluate it.
+
+    :param args: the parsed ``enjoy`` arguments
+    :return: the evaluation result
+    """
     from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.evaluation import evaluate_goal_reaching
 
+    _check_int("--eval-episodes", args.eval_episodes, 1)
+    _check_int("--n-eval-envs", args.n_eval_envs, 1)
+    _check_int("--exp-id", args.exp_id, 0)
+    _check_int("--load-checkpoint", args.load_checkpoint, 1)
+    _check_device(args.device)
     _set_threads(args.threads)
     env_id = args.env or DEFAULT_ENV
-    algo_cls = get_algo(args.algo)
+    get_algo(args.algo)  # an unknown name is refused before any folder is searched
+    cli_env_kwargs = _kv(args.eval_env_kwargs, "--eval-env-kwargs")
     env_kwargs: dict[str, Any] = {}
     if args.model:
         path = pathlib.Path(args.model)
     else:
-        run = find_run_dir(args.log_folder, args.algo, env_id, args.exp_id)
-        if args.load_checkpoint is not None:
-            path = run / f"rl_model_{args.load_checkpoint}_steps.zip"
-        elif args.load_best:
-            path = run / "best_model.zip"
-        else:
-            path = run / f"{env_id}.zip"
+        model_file = model_file_name(env_id, args.load_best, args.load_checkpoint)
+        run = find_run_dir(args.log_folder, args.algo, env_id, args.exp_id, model_file)
+        path = run / model_file
         config = run / env_id / "config.yml"
         if config.exists():
             env_kwargs = dict((yaml.safe_load(config.read_text()) or {}).get("env_kwargs") or {})
-    env_kwargs.update(_kv(args.eval_env_kwargs))
-    model = algo_cls.load(path, device=args.device, allow_pickle=args.allow_pickle)
+    env_kwargs.update(cli_env_kwargs)
+    model = load_model(args.algo, path, device=args.device, allow_pickle=args.allow_pickle)
+    widths = {
+        "observation": _space_width(model.observation_space, "observation"),
+        "goal": _space_width(model.observation_space, "desired_goal"),
+        "action": _space_width(model.action_space),
+    }
+    check_widths("model", f"model {str(path)!r}", widths, env_id, goal_env_widths(env_id, env_kwargs))
     print(f"Loaded {path}")
-    episodes = args.eval_episodes or 50
+    episodes = args.eval_episodes if args.eval_episodes is not None else 50
     result = evaluate_goal_reaching(
         model, env_id, episodes_per_task=episodes, deterministic=not args.stochastic,
-        n_envs=args.n_eval_envs or min(episodes, 10),
+        n_envs=args.n_eval_envs if args.n_eval_envs is not None else min(episodes, 10),
         seed=args.seed, env_kwargs=env_kwargs, progress_bar=True, render_video_dir=args.video_dir,
     )
     print(success_table(result))
@@ -290,8 +792,19 @@ def enjoy(args: argparse.Namespace) -> Any:
 
 
 def generate(args: argparse.Namespace) -> pathlib.Path:
-    from sb3_nfhiql.datasets import builtin_dataset_path
+    """``sb3-nfhiql generate``: a built-in dataset into the cache.
 
+    :param args: the parsed ``generate`` arguments
+    :return: the file
+    """
+    from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path
+
+    if args.env not in BUILTIN_DATASETS:
+        raise ValueError(f"generate --env: expected a built-in dataset name, one of {list(BUILTIN_DATASETS)}, "
+                         f"found {args.env!r}")
+    _check_int("--num-episodes", args.num_episodes, 1)
+    _check_int("--episode-length", args.episode_length, 2)  # an episode needs a next state
+    _check_int("--n-workers", args.n_workers, 1)
     path = builtin_dataset_path(
         args.env, split=args.split, num_episodes=args.num_episodes, episode_length=args.episode_length,
         seed=args.seed, cache_dir=args.cache_dir, n_workers=args.n_workers,
@@ -300,12 +813,7 @@ def generate(args: argparse.Namespace) -> pathlib.Path:
     return path
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = build_parser()
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:
-        argv = ["train"]  # the main job
-    args = parser.parse_args(argv)
+def _dispatch(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.command == "train":
         train(args)
     elif args.command in ("enjoy", "eval"):
@@ -318,6 +826,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser.print_help()
         return 2
     return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """The ``sb3-nfhiql`` command; its exit status (2 after an input error, reported in one line on stderr).
+
+    :param argv: the arguments (default ``sys.argv[1:]``)
+    """
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not [a for a in argv if a != "--debug"]:
+        argv.append("train")  # the main job
+    args = parser.parse_args(argv)
+    quiet_third_party_notices()
+    result = run_reporting_errors(lambda: _dispatch(parser, args), PROG, debug_requested(args.debug))
+    return int(result)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,11 @@ def policy_spec(model: Any, copy: bool = True) -> tuple[dict[str, Any], dict[str
     policy = getattr(model, "policy", model)
     numpy_spec = getattr(policy, "numpy_spec", None)
     if numpy_spec is None:
-        raise ValueError(f"{type(policy).__name__}: not a policy of sb3_nfhiql (it has no numpy_spec)")
+        found = type(model).__name__ + (f" with a {type(policy).__name__} policy" if policy is not model else "")
+        raise ValueError(
+            "model: expected a model of sb3_nfhiql (NFHIQL, HIQL, GCIQL, NFGCIQL, GCBC) or its policy, found "
+            f"{found}, which has no numpy_spec: not a policy of sb3_nfhiql"
+        )
     missing: list[str] = []
     exported = numpy_spec(copy, missing=missing)
     if exported is None:

@@ -1,4 +1,9 @@
-"""rl-zoo-style hyperparameter files: env-id keys (and ``default``), evaluated ``policy_kwargs``, checked keys."""
+"""rl-zoo-style hyperparameter files: env-id keys (and ``default``), evaluated ``policy_kwargs``, checked keys.
+
+The shipped files (``zoo_configs/*.yml``) write every entry complete, with YAML anchors and ``<<`` merge keys, so
+that rl-zoo's plain ``yaml.safe_load`` finds ``n_timesteps`` and ``policy`` in each; entries written the older way
+(only what differs from ``default`` or from the env's entry) are still merged here.
+"""
 
 from __future__ import annotations
 
@@ -140,6 +145,36 @@ def constructor_keys(algo_cls: type) -> set[str]:
     return {name for name in inspect.signature(algo_cls.__init__).parameters if name not in CLI_OWNED}
 
 
+def is_complete_entry(value: Any) -> bool:
+    """Whether a YAML entry holds what rl-zoo needs to run it (``n_timesteps`` and ``policy``) on its own.
+
+    :param value: the entry as ``yaml.safe_load`` gives it (a mapping, or anything else for a malformed entry)
+    """
+    return isinstance(value, dict) and "n_timesteps" in value and "policy" in value
+
+
+def _resolve_entry(data: dict[str, Any], key: str, env_id: str, path: pathlib.Path) -> dict[str, Any]:
+    """The entry ``key`` (``env_id`` or ``env_id@PRESET``) of a loaded file, merged the older way if incomplete.
+
+    A complete entry (:func:`is_complete_entry`) stands alone, as in rl-zoo: merging it over ``default`` again
+    would bring back keys that its author left out. An incomplete one lists only what differs from its parent:
+    ``ENV@PRESET`` from the resolved ``ENV`` (itself complete, or merged over ``default``), ``ENV`` from
+    ``default``; a missing ``ENV`` counts as empty, so a preset of an unlisted env merges over ``default``.
+
+    :param data: the loaded file
+    :param key: the entry to resolve
+    :param env_id: the env part of ``key``
+    :param path: the file, for error messages
+    """
+    value = data.get(key) or {}
+    if not isinstance(value, dict):
+        raise HyperparamsError(f"{path}[{key!r}]: expected a mapping, found {type(value).__name__}")
+    if is_complete_entry(value) or key == "default":
+        return dict(value)
+    parent = _resolve_entry(data, env_id, env_id, path) if key != env_id else _resolve_entry(data, "default", "", path)
+    return {**parent, **value}
+
+
 def read_hyperparams(
     path: Union[str, os.PathLike],
     env_id: str,
@@ -147,7 +182,11 @@ def read_hyperparams(
     preset: Optional[str] = "reference",
     overrides: Optional[dict[str, Any]] = None,
 ) -> Hyperparams:
-    """Resolve the entry for ``env_id`` (``ENV@PRESET`` for another preset, e.g. ``ENV@cpu``), merged over ``default``.
+    """Resolve the entry for ``env_id`` (``ENV@PRESET`` for another preset, e.g. ``ENV@cpu``) and check its keys.
+
+    An entry with ``n_timesteps`` and ``policy`` is complete, as rl-zoo reads it (the shipped files build theirs
+    with YAML anchors and ``<<`` merge keys) and is used as it is. An entry without them is read the older way:
+    ``ENV@PRESET`` merged over the resolved ``ENV``, ``ENV`` merged over ``default`` (:func:`_resolve_entry`).
 
     :param path: the YAML file
     :param env_id: the env / dataset name
@@ -170,13 +209,7 @@ def read_hyperparams(
         raise HyperparamsError(f"{path}: expected an entry {key!r} for preset {preset!r}, found only {known}")
     if key not in data and "default" not in data:
         raise HyperparamsError(f"{path}: expected an entry {key!r} or 'default', found only {known}")
-    # A preset entry (ENV@cpu) only lists what differs from the env's entry, which lists what differs from default.
-    entry: dict[str, Any] = {}
-    for part in dict.fromkeys(("default", env_id, key)):
-        value = data.get(part) or {}
-        if not isinstance(value, dict):
-            raise HyperparamsError(f"{path}[{part!r}]: expected a mapping, found {type(value).__name__}")
-        entry.update(value)
+    entry = _resolve_entry(data, key, env_id, path)
     entry.update(overrides or {})
     allowed = constructor_keys(algo_cls) | set(RESERVED_KEYS)
     unknown = sorted(set(entry) - allowed)

@@ -10,19 +10,27 @@ rl-zoo3 has no plugin mechanism and bites an offline algorithm in three places, 
 the dataset; YAML ``env_kwargs`` are forwarded to the evaluation env (the zoo drops them); ``eval_episodes``
 becomes ``--eval-episodes``. Success is logged by the zoo's EvalCallback from ``info["is_success"]``, which the
 goal envs report.
+
+Our own checks (the YAML entry, ``--algo``, ``--env``) report a mistake in one line,
+``python -m sb3_nfhiql.zoo: error: ...``, with exit status 2; ``--debug`` (or ``SB3_NFHIQL_DEBUG=1``) shows the
+traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import pathlib
 import sys
 import tempfile
-from typing import Any, Optional, Sequence
+from typing import Any, Optional, Sequence, Union
 
 import gymnasium as gym
 import yaml
 
 from sb3_nfhiql.algos import ALGO_PATHS, get_algo
+
+PROG = "python -m sb3_nfhiql.zoo"
 
 
 def register() -> None:
@@ -61,8 +69,14 @@ def _drop_flag(argv: list[str], name: str) -> list[str]:
     return out
 
 
-def prepare_train_argv(argv: list[str]) -> list[str]:
-    """Our flags -> rl-zoo3's: a resolved one-entry YAML, forwarded eval env kwargs and episode count."""
+def prepare_train_argv(argv: list[str], conf_path: Optional[Union[str, os.PathLike]] = None) -> list[str]:
+    """Our flags -> rl-zoo3's: a resolved one-entry YAML, forwarded eval env kwargs and episode count.
+
+    :param argv: the ``train`` arguments as given to ``python -m sb3_nfhiql.zoo train``
+    :param conf_path: where to write the one-entry YAML that rl-zoo3 reads. None: a new file in the temp folder,
+        which the caller deletes (:func:`main` writes into a temporary folder that it removes afterwards)
+    :return: the arguments for ``rl_zoo3.train``
+    """
     from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
 
     algo = _flag_value(argv, "--algo") or "nfhiql"
@@ -75,11 +89,13 @@ def prepare_train_argv(argv: list[str]) -> list[str]:
     entry.setdefault("n_envs", 1)  # offline: eval and save frequencies are divided by n_envs
     if hp.env_kwargs:
         entry["env_kwargs"] = hp.env_kwargs
-    tmp = tempfile.NamedTemporaryFile("w", suffix=f"-{algo}.yml", delete=False)
-    with tmp:
-        yaml.safe_dump({env_id: entry}, tmp)
+    if conf_path is None:
+        fd, name = tempfile.mkstemp(prefix="sb3_nfhiql-zoo-", suffix=f"-{algo}.yml")
+        os.close(fd)
+        conf_path = name
+    pathlib.Path(conf_path).write_text(yaml.safe_dump({env_id: entry}))
     out = _drop_flag(_drop_flag(_drop_flag(argv, "--preset"), "-conf"), "--conf-file")
-    out += ["-conf", tmp.name]
+    out += ["-conf", os.fspath(conf_path)]
     if "--algo" not in out:
         out += ["--algo", algo]
     if "--env" not in out:
@@ -92,23 +108,70 @@ def prepare_train_argv(argv: list[str]) -> list[str]:
     return out
 
 
-def main(argv: Optional[Sequence[str]] = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sb3_nfhiql.zoo", description=__doc__,
+def check_algo_and_env(argv: list[str], command: str) -> None:
+    """Refuse an unknown ``--algo`` or ``--env`` before rl-zoo3 starts (its own errors are argparse usage or a
+    traceback); call after :func:`register`.
+
+    :param argv: the arguments for rl-zoo3
+    :param command: ``"train"`` (our algorithms only: the YAML entry is resolved with them) or ``"enjoy"``
+    """
+    import rl_zoo3
+
+    algo = _flag_value(argv, "--algo")
+    if command == "train":
+        get_algo(algo or "nfhiql")  # names the known ones
+    elif algo is not None and algo not in rl_zoo3.ALGOS:
+        raise ValueError(f"--algo: expected one of {sorted(ALGO_PATHS)} (or another of rl-zoo3's: "
+                         f"{sorted(set(rl_zoo3.ALGOS) - set(ALGO_PATHS))}), found {algo!r}")
+    env_id = _flag_value(argv, "--env")
+    if env_id is not None and env_id not in gym.registry:
+        import difflib
+
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=1)
+        hint = f"closest registered id: {close[0]!r}" if close else "no close registered id"
+        raise ValueError(f"--env: expected a registered gymnasium env id (the goal envs are also registered under "
+                         f"their OGBench dataset names, e.g. 'pointmaze-medium-navigate-v0'), found {env_id!r} "
+                         f"({hint})")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``python -m sb3_nfhiql.zoo train|enjoy ...``; its exit status (2 after an input error, in one line on stderr,
+    unless ``--debug`` or ``SB3_NFHIQL_DEBUG=1``).
+
+    :param argv: the arguments (default ``sys.argv[1:]``)
+    """
+    from sb3_nfhiql.cli import debug_requested, quiet_third_party_notices, run_reporting_errors
+
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("command", choices=["train", "enjoy"])
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of an input error (not passed on to rl-zoo3)")
     args, rest = parser.parse_known_args(argv)
+    quiet_third_party_notices()
+    result = run_reporting_errors(lambda: _run(args.command, list(rest)), PROG, debug_requested(args.debug))
+    return int(result or 0)
+
+
+def _run(command: str, rest: list[str]) -> int:
     register()
-    if args.command == "train":
+    check_algo_and_env(rest, command)
+    if command == "train":
         from rl_zoo3.train import train
 
-        sys.argv = ["rl_zoo3.train", *prepare_train_argv(list(rest))]
-        train()
+        # rl-zoo3 reads the YAML when it starts; the folder goes away when it returns or fails, so that no call
+        # leaves a file in the temp folder.
+        with tempfile.TemporaryDirectory(prefix="sb3_nfhiql-zoo-") as folder:
+            algo = _flag_value(rest, "--algo") or "nfhiql"
+            sys.argv = ["rl_zoo3.train", *prepare_train_argv(rest, pathlib.Path(folder) / f"{algo}.yml")]
+            train()
     else:
         from rl_zoo3.enjoy import enjoy
 
         sys.argv = ["rl_zoo3.enjoy", *rest]
         enjoy()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

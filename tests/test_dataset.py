@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 import warnings
 from pathlib import Path
@@ -14,6 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
+from sb3_nfhiql.common.episodes import training_warnings
 from sb3_nfhiql.datasets import load_dataset, loading
 from sb3_nfhiql.formats import save_npz
 
@@ -157,6 +159,35 @@ def test_fraction_on_a_goal_dataset_and_num_episodes(npz_file):
     assert load_dataset(full, fraction=0.5, num_episodes=2).num_episodes == 2
     with pytest.raises(TypeError, match="clip_actions"):
         load_dataset(full, clip_actions=True)
+
+
+def test_num_episodes_is_at_most_the_episodes_held(npz_file):
+    path, _ = npz_file
+    assert load_dataset(path, num_episodes=10).num_episodes == 10  # all of them: allowed
+    for kwargs in ({"num_episodes": 11}, {"num_episodes": 11, "fraction": 0.5}):
+        with pytest.raises(ValueError, match=r"num_episodes: expected at most 10 \(the episodes of maze-navigate-v0\), "
+                                             r"found 11"):
+            load_dataset(path, **kwargs)
+    with pytest.raises(ValueError, match="expected at most 10"):
+        load_dataset(path).subsample(num_episodes=11)  # the same bound on a dataset in memory
+
+
+@pytest.mark.parametrize(
+    "lengths, batch_size, subgoal_steps, expected",
+    [
+        ([6, 6], 10, None, []),  # 10 transitions: one batch without repeats
+        ([6, 6], 11, None, ["batch_size=11 is larger than the 10 transitions"]),
+        ([6, 4], 2, 5, ["subgoal_steps=5 reaches the end of every episode .*longest has 6 rows, 5 steps.*< 5"]),
+        ([6, 4], 2, 4, []),  # row 0 of the first episode still has a subgoal short of its end
+        ([2, 2], 4, 1, ["batch_size=4 is larger than the 2", "longest has 2 rows, 1 step\\).*use longer episodes"]),
+    ],
+)
+def test_training_warnings_state_the_numbers(lengths, batch_size, subgoal_steps, expected):
+    obs, act, term = make_episodes(np.random.default_rng(1), lengths)
+    messages = training_warnings(GoalDataset(obs, act, obs, term), batch_size, subgoal_steps)
+    assert len(messages) == len(expected)
+    for message, pattern in zip(messages, expected):
+        assert re.search(pattern, message), message
 
 
 @pytest.mark.parametrize("fraction", [0.0, -0.1, 1.5, float("nan"), True, "0.5"])

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import functools
+import pathlib
 import pickle
+import traceback
+import types
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_nfhiql.envs import (
@@ -18,8 +24,10 @@ from sb3_nfhiql.envs import (
     goal_env_time_limit,
     make_goal_env,
     make_goal_vec_env,
+    registered_goal_env_ids,
     robotics_maze_tasks,
 )
+from sb3_nfhiql.envs.goal_rewards import ogbench_success_rule
 
 POINTMAZE = "pointmaze-medium-navigate-v0"
 
@@ -259,3 +267,191 @@ def test_cube_single_adapter():
     np.testing.assert_allclose(obs["desired_goal"][19:22], raw_info["goal"][19:22], atol=1e-3)
     steps, terminated, truncated, info = _run(env, _random(env))
     assert (steps, truncated, info["is_success"]) == (200, True, False)
+
+
+# ---- compute_reward, SB3's check_env and HER
+
+
+def _family(env_id: str) -> str:
+    """OGBench's env family (cube, antmaze, ...); for gymnasium-robotics, robot, reward type and version."""
+    if "_" in env_id.split("-")[0]:
+        robot, version = env_id.split("_")[0], env_id.rsplit("-", 1)[1]
+        return f"{robot}-{'dense' if 'Dense' in env_id else 'sparse'}-{version}"
+    return env_id.split("-")[0]
+
+
+ALL_IDS = registered_goal_env_ids()
+# One id per family for the default run: the whole registry (136 ids, test_sb3_check_env_whole_registry) took 50 to
+# 75 s on a shared 2-core CPU, 85% of it building the manipulation scenes, and each family has one rule and layout.
+FAMILY_IDS = list({_family(env_id): env_id for env_id in reversed(ALL_IDS)}.values())[::-1]
+PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "sb3_nfhiql"
+
+
+def _build_or_skip(env_id: str) -> gym.Env:
+    """Make the env; skip when the simulator itself cannot be built here, fail when our code raised."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return make_goal_env(env_id)
+    except Exception as e:  # noqa: BLE001 (any simulator error is a reason to skip)
+        frame = traceback.extract_tb(e.__traceback__)[-1]
+        if pathlib.Path(frame.filename).resolve().is_relative_to(PACKAGE):
+            raise
+        pytest.skip(f"{env_id}: the simulator cannot be built here ({type(e).__name__}: {str(e).splitlines()[0]})")
+
+
+def _check_env(env_id: str) -> None:
+    env = _build_or_skip(env_id)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # unbounded observation boxes and the "GoalEnv detected" notice
+            check_env(env)
+    finally:
+        env.close()
+
+
+def test_family_ids_cover_every_family() -> None:
+    assert {_family(i) for i in FAMILY_IDS} == {_family(i) for i in ALL_IDS}
+    some = {"cube", "scene", "puzzle", "antsoccer", "PointMaze-dense-v3", "AntMaze-sparse-v5"}
+    assert some <= set(map(_family, FAMILY_IDS))
+
+
+@pytest.mark.parametrize("env_id", FAMILY_IDS)
+def test_sb3_check_env_one_id_per_family(env_id: str) -> None:
+    _check_env(env_id)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_sb3_check_env_whole_registry(env_id: str) -> None:
+    _check_env(env_id)
+
+
+@functools.lru_cache(maxsize=None)
+def _cached_env(env_id: str, **kwargs) -> gym.Env:
+    return make_goal_env(env_id, **kwargs)
+
+
+def _assert_batch_matches(env: gym.Env, achieved: np.ndarray, desired: np.ndarray, infos: list) -> np.ndarray:
+    batch = env.compute_reward(np.stack(achieved), np.stack(desired), np.array(infos))
+    single = [env.compute_reward(a, d, i) for a, d, i in zip(achieved, desired, infos)]
+    assert isinstance(batch, np.ndarray) and batch.shape == (len(achieved),)
+    assert all(isinstance(r, float) for r in single)
+    np.testing.assert_array_equal(batch, single)
+    return batch
+
+
+@pytest.mark.parametrize("env_id, controller", [(POINTMAZE, None), ("PointMaze_UMaze-v3", "pd"),
+                                                ("PointMaze_UMazeDense-v3", "pd")])
+def test_compute_reward_matches_step_reward_up_to_success(env_id: str, controller) -> None:
+    env = make_goal_env(env_id, task_id=2)
+    obs, _ = env.reset(seed=0)
+    oracle = MazeOracle.from_ogbench_env(env) if controller is None else MazeOracle.from_robotics_env(env)
+    pol = MazeOraclePolicy(oracle, **({} if controller is None else {"controller": controller}))
+    achieved, desired, infos, rewards = [], [], [], []
+    for _ in range(1000):
+        obs, reward, terminated, truncated, info = env.step(pol.predict({k: v[None] for k, v in obs.items()})[0][0])
+        assert reward == env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        achieved.append(obs["achieved_goal"]), desired.append(obs["desired_goal"]), infos.append(info)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    assert terminated and info["is_success"], "the oracle should reach the goal"
+    if "Dense" not in env_id:
+        assert rewards[-1] == 1.0 and set(rewards[:-1]) == {0.0}
+    np.testing.assert_array_equal(_assert_batch_matches(env, achieved, desired, infos), rewards)
+
+
+@pytest.mark.parametrize("env_id", ["cube-double-play-v0", "scene-play-v0", "puzzle-3x3-play-v0",
+                                    "antsoccer-arena-navigate-v0", "antmaze-medium-navigate-singletask-task1-v0"])
+def test_compute_reward_matches_step_reward_on_random_steps(env_id: str) -> None:
+    env = _cached_env(env_id)
+    obs, _ = env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    achieved, desired, infos, rewards = [], [], [], []
+    for _ in range(20):
+        obs, reward, *_, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        achieved.append(obs["achieved_goal"]), desired.append(obs["desired_goal"]), infos.append(info)
+        rewards.append(reward)
+    np.testing.assert_array_equal(_assert_batch_matches(env, achieved, desired, infos), rewards)
+    # A goal reached is worth OGBench's success reward: 1 (0 in single-task mode).
+    goal = obs["desired_goal"]
+    assert env.compute_reward(goal, goal, {}) == (0.0 if "singletask" in env_id else 1.0)
+
+
+def test_manipulation_rules_use_ogbench_tolerances() -> None:
+    cube = _cached_env("cube-double-play-v0")
+    goal, _ = cube.reset(seed=0)
+    goal = goal["desired_goal"]
+    # Cube 1's xyz sits at 28..30, scaled by 10: 3 cm off is a success, 5 cm is not (tolerance 4 cm), and every cube
+    # must be on target.
+    moved = np.stack([goal + np.eye(37)[28] * 0.3, goal + np.eye(37)[28] * 0.5, goal + np.eye(37)[19] * 0.5])
+    np.testing.assert_array_equal(cube.compute_reward(moved, np.stack([goal] * 3), None), [1.0, 0.0, 0.0])
+    scene = _cached_env("scene-play-v0")
+    goal = scene.reset(seed=0)[0]["desired_goal"]
+    flipped = goal.copy()
+    flipped[28:30] = flipped[28:30][::-1]  # button 0's one-hot state
+    drawer = goal + np.eye(40)[36] * 18 * 0.05  # drawer 5 cm off (tolerance 4 cm)
+    window = goal + np.eye(40)[38] * 15 * 0.03  # window 3 cm off: still a success
+    velocity = goal + np.eye(40)[37] * 5.0  # velocities play no part
+    rewards = scene.compute_reward(np.stack([flipped, drawer, window, velocity]), goal[None], None)
+    np.testing.assert_array_equal(rewards, [0.0, 0.0, 1.0, 1.0])
+    parts = [p.name for p in scene.success_rule.parts]
+    assert parts == ["cube_0_xyz", "button_0_state", "button_1_state", "drawer", "window"]
+
+
+def test_goal_vector_matches_simulator_targets() -> None:
+    """The slices the rules read hold what OGBench's success reads, to under 2e-4 m (goal_rewards' claim)."""
+    for env_id in ("cube-double-play-v0", "scene-play-v0", "puzzle-3x3-play-v0"):
+        env = _cached_env(env_id)
+        u = env.unwrapped
+        for task in range(1, 6):
+            obs, _ = env.reset(seed=task, options=dict(task_id=task))
+            rule, goal, ob = env.success_rule, obs["desired_goal"].astype(np.float64), obs["observation"]
+            for i in range(getattr(u, "_num_cubes", 0)):
+                part = rule.parts[i]
+                target = u._data.mocap_pos[u._cube_target_mocap_ids[i]]
+                assert np.linalg.norm(goal[part.start : part.stop] / 10 + [0.425, 0, 0] - target) < 2e-4
+                np.testing.assert_allclose(ob[part.start : part.stop] / 10 + [0.425, 0, 0],
+                                           u._data.joint(f"object_joint_{i}").qpos[:3], atol=1e-6)
+            buttons = [p for p in rule.parts if p.tol is None]
+            if buttons:
+                assert [int(np.argmax(goal[p.start : p.stop])) for p in buttons] == list(u._target_button_states)
+                assert [int(np.argmax(ob[p.start : p.stop])) for p in buttons] == list(u._cur_button_states)
+            if env_id == "scene-play-v0":
+                assert abs(goal[36] / 18 - u._target_drawer_pos) < 2e-4
+                assert abs(goal[38] / 15 - u._target_window_pos) < 2e-4
+    for env_id in ("antsoccer-arena-navigate-v0", "humanoidmaze-medium-navigate-v0"):
+        env = _cached_env(env_id)
+        obs, _ = env.reset(seed=0)
+        part, u = env.success_rule.parts[0], env.unwrapped
+        xy = u.get_agent_ball_xy()[1] if part.name == "ball_xy" else u.get_xy()
+        np.testing.assert_allclose(obs["observation"][part.start : part.stop], xy, atol=1e-5)
+        np.testing.assert_allclose(obs["desired_goal"][part.start : part.stop], u.cur_goal_xy, atol=1e-5)
+
+
+def test_success_rule_refuses_what_it_cannot_read() -> None:
+    with pytest.raises(ValueError, match="no goal-vector success rule"):
+        ogbench_success_rule(types.SimpleNamespace(), 10)
+    fake_cubes = type("CubeEnv", (), {"_num_cubes": 2, "_mode": "task"})()
+    with pytest.raises(ValueError, match="expected an observation of 37 values for 2 objects.*found 28"):
+        ogbench_success_rule(fake_cubes, 28)
+    with pytest.raises(ValueError, match=r"achieved_goal: expected shape \[\.\.\., 28\].*found \(3, 27\)"):
+        _cached_env("cube-single-play-v0").compute_reward(np.zeros((3, 27)), np.zeros((3, 28)), None)
+
+
+def test_her_replay_buffer_on_a_goal_env() -> None:
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    vec = make_goal_vec_env(POINTMAZE, n_envs=1, seed=0, max_episode_steps=10)
+    model = SAC("MultiInputPolicy", vec, replay_buffer_class=HerReplayBuffer, learning_starts=20, batch_size=16,
+                replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"), buffer_size=1000,
+                policy_kwargs=dict(net_arch=[16, 16]), seed=0, device="cpu")
+    model.learn(60)
+    batch = model.replay_buffer.sample(64)
+    # Relabelled rewards come from compute_reward on the stored goals; OGBench pays 1 on success, else 0.
+    expected = vec.envs[0].compute_reward(batch.next_observations["achieved_goal"].numpy(),
+                                          batch.observations["desired_goal"].numpy(), None)
+    np.testing.assert_array_equal(batch.rewards.numpy().ravel(), expected)
+    assert set(expected) == {0.0, 1.0}
+    vec.close()

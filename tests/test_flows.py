@@ -246,9 +246,9 @@ def test_deterministic_strategies(perm: str) -> None:
     torch.manual_seed(4)
     assert torch.equal(tempered, flow.sample(context, 0.3))
     with pytest.raises(ValueError):
-        flow.deterministic(context, "mode")
+        flow.deterministic(context, "argmax")
     with pytest.raises(ValueError):
-        ConditionalRealNVP(2, 1, deterministic_strategy="mode")
+        ConditionalRealNVP(2, 1, deterministic_strategy="argmax")
 
 
 def test_best_of_n_is_the_default_when_asked() -> None:

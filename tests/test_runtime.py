@@ -113,6 +113,41 @@ def test_flow_head(permutation) -> None:
     np.testing.assert_allclose(SpecRunner(arrays).run_head(spec, context), expected, atol=ATOL)
 
 
+@pytest.mark.parametrize("permutation, squash", [("reverse", False), ("random", True), ("lu", False), ("lu", True)])
+def test_flow_head_mode(permutation, squash) -> None:
+    """The "mode" strategy: the runtime picks the same fixed base point as PyTorch (log-densities, tanh included)."""
+    head = perturbed(ConditionalRealNVP(
+        3, 6, n_couplings=3, hidden=(16,), permutation=permutation, squash=squash, deterministic_strategy="mode",
+        n_samples=12, best_of_n_temperature=0.8,
+    ), scale=0.3)
+    spec, arrays = exported(head)
+    assert spec["strategy"] == "mode" and arrays[spec["points"]].shape == (12, 3)
+    context = rand(7, 6)
+    expected = head.deterministic(th.as_tensor(context)).detach().numpy()
+    np.testing.assert_allclose(SpecRunner(arrays).run_head(spec, context), expected, atol=ATOL)
+
+
+def test_mode_strategy_seeks_the_density_peak() -> None:
+    head = perturbed(ConditionalRealNVP(2, 4, n_couplings=3, hidden=(16,), deterministic_strategy="mode",
+                                        n_samples=32), scale=0.4)
+    context = th.as_tensor(rand(9, 4))
+    with th.no_grad():
+        mode = head.deterministic(context)
+        zero = head.deterministic(context, "zero")
+        points = head.mode_points(32, 1.0)
+        assert th.equal(points[0], th.zeros(2)) and th.equal(points, head.mode_points(32, 1.0))
+        # the chosen output has the highest log-density of all candidates, and never a lower one than u = 0
+        candidates = [head.push(u.expand(9, 2), context) for u in points]
+        best = th.stack([log_p for _, log_p in candidates]).amax(0)
+        th.testing.assert_close(head.log_prob(mode, context), best, atol=1e-4, rtol=1e-4)
+        assert (head.log_prob(mode, context) >= head.log_prob(zero, context) - 1e-4).all()
+        assert th.equal(head.deterministic(context), mode), "the same observation gives the same action"
+        th.testing.assert_close(head.deterministic(context[:3]), mode[:3])  # rows do not interact
+    gaussian = DiagGaussianHead(2, 4, hidden=(8,), deterministic_strategy="mode")
+    assert th.equal(gaussian.deterministic(context), gaussian.deterministic(context, "zero"))
+    assert exported(gaussian)[0]["strategy"] == "zero"
+
+
 @pytest.mark.parametrize("layer_norm, out_dim", [(False, 3), (True, 3), (True, None)])
 def test_mlp(layer_norm, out_dim) -> None:
     seq = perturbed(mlp(5, (16, 8), out_dim, layer_norm=layer_norm))

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import tempfile
+
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("rl_zoo3")
 
@@ -29,17 +32,24 @@ def tiny_conf(tmp_path, monkeypatch):
     return conf
 
 
-def test_yaml_env_kwargs_reach_the_eval_env(tiny_conf) -> None:
-    argv = prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf)])
+def test_yaml_env_kwargs_reach_the_eval_env(tiny_conf, tmp_path) -> None:
+    entry = tmp_path / "entry.yml"
+    argv = prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf)], entry)
     assert argv[argv.index("--eval-env-kwargs") + 1] == "time_limit:15"
     assert argv[argv.index("--eval-episodes") + 1] == "5"
     assert str(tiny_conf) not in argv  # replaced by the resolved one-entry file
+    assert argv[argv.index("-conf") + 1] == str(entry) and list(yaml.safe_load(entry.read_text())) == [ENV]
 
 
-def test_zoo_train_then_load_and_enjoy(tiny_conf, tmp_path, capsys) -> None:
+def test_zoo_train_then_load_and_enjoy(tiny_conf, tmp_path, capsys, monkeypatch) -> None:
     logs = tmp_path / "logs"
-    main(["train", "--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf), "-f", str(logs), "--eval-freq", "20",
-          "--seed", "0", "--device", "cpu"])
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))  # where the resolved YAML goes, and must not stay
+    assert main(["train", "--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf), "-f", str(logs), "--eval-freq",
+                 "20", "--seed", "0", "--device", "cpu"]) == 0
+    # Only the wrapper's YAML is ours to clean (SB3's default logger folder and maze XML files also land there).
+    assert not list(temp.rglob("*.yml")) and not list(temp.glob("sb3_nfhiql-zoo-*"))
     run = logs / "nfhiql" / f"{ENV}_1"
     assert (run / f"{ENV}.zip").exists() and (run / "evaluations.npz").exists()
     evaluations = np.load(run / "evaluations.npz")
@@ -47,8 +57,8 @@ def test_zoo_train_then_load_and_enjoy(tiny_conf, tmp_path, capsys) -> None:
     assert "successes" in evaluations.files, "the zoo's EvalCallback logs success from info['is_success']"
     model = NFHIQL.load(run / f"{ENV}.zip")
     assert model.num_timesteps == 40
-    main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "20", "--deterministic",
-          "--device", "cpu"])
+    assert main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "20",
+                 "--deterministic", "--device", "cpu"]) == 0
     assert "Atari" not in capsys.readouterr().err
 
 
@@ -57,9 +67,9 @@ def test_zoo_enjoy_loads_a_run_of_our_cli(tmp_path, monkeypatch) -> None:
 
     monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
     logs = tmp_path / "logs"
-    cli(["train", "--env", ENV, "-n", "10", "--dataset-episodes", "2", "--eval-freq", "0", "--no-final-eval",
-         "--no-progress", "-f", str(logs), "-params", "batch_size:16",
-         "policy_kwargs:dict(value_hidden=(16,), high_actor_kwargs=dict(n_couplings=1, hidden=(8,)), "
-         "low_actor_kwargs=dict(n_couplings=1, hidden=(8,)))"])
-    main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "5", "--device", "cpu",
-          "--env-kwargs", "time_limit:5"])
+    assert cli(["train", "--env", ENV, "-n", "10", "--dataset-episodes", "2", "--eval-freq", "0", "--no-final-eval",
+                "--no-progress", "-f", str(logs), "-params", "batch_size:16",
+                "policy_kwargs:dict(value_hidden=(16,), high_actor_kwargs=dict(n_couplings=1, hidden=(8,)), "
+                "low_actor_kwargs=dict(n_couplings=1, hidden=(8,)))"]) == 0
+    assert main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "5", "--device",
+                 "cpu", "--env-kwargs", "time_limit:5"]) == 0

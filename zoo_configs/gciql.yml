@@ -1,8 +1,12 @@
-# GCIQL hyperparameters (rl-zoo format; ENV@PRESET entries list what differs from ENV).
+# GCIQL hyperparameters, in rl-zoo's format: one complete entry per env id, as rl-zoo's yaml.safe_load reads it.
+# Shared settings are written once with YAML anchors and merge keys: `default: &default` holds the reference
+# settings, each env entry starts from them (`<<: *default`), and each ENV@PRESET entry starts from its env's
+# entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # Reference entries: OGBench's impls/agents/gciql.py sizes (3x512 MLPs, LayerNorm in critic and value, batch 1024)
 # with the AWR actor of the paper's GCIQL baseline (OGBench's gciql uses expectile 0.9 and a DDPG+BC actor).
+# ENV@cpu: sized for a 2-core CPU.
 
-default:
+default: &default
   n_timesteps: 1000000
   policy: MultiInputPolicy
   learning_rate: 0.0003
@@ -20,23 +24,32 @@ default:
   value_p_randomgoal: 0.3
   policy_kwargs: "dict(value_hidden=(512, 512, 512), actor_kwargs=dict(hidden=(512, 512, 512)))"
 
-pointmaze-medium-navigate-v0: {}
+pointmaze-medium-navigate-v0: &pointmaze-medium
+  <<: *default
 
-pointmaze-large-navigate-v0: {}
+pointmaze-large-navigate-v0: &pointmaze-large
+  <<: *default
 
-antmaze-medium-navigate-v0: {}
+antmaze-medium-navigate-v0:
+  <<: *default
 
-antmaze-large-navigate-v0: {}
+antmaze-large-navigate-v0:
+  <<: *default
 
-antsoccer-medium-navigate-v0: {}
+antsoccer-medium-navigate-v0:
+  <<: *default
 
-antsoccer-arena-navigate-v0: {}
+antsoccer-arena-navigate-v0:
+  <<: *default
 
-cube-single-play-v0: {}
+cube-single-play-v0:
+  <<: *default
 
-scene-play-v0: {}
+scene-play-v0:
+  <<: *default
 
 pointmaze-medium-navigate-v0@cpu:
+  <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
@@ -44,6 +57,7 @@ pointmaze-medium-navigate-v0@cpu:
   policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
 
 pointmaze-large-navigate-v0@cpu:
+  <<: *pointmaze-large
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true

@@ -1,8 +1,11 @@
-# HIQL hyperparameters, in rl-zoo's format (env-id keys merged over `default`; ENV@PRESET entries list only what
-# differs from ENV). Reference entries: OGBench's impls/agents/hiql.py: Gaussian actors, 3x512
-# MLPs, fixed std 1. ENV@cpu: the same sizes as nfhiql.yml's CPU entries, so the two compare like for like.
+# HIQL hyperparameters, in rl-zoo's format: one complete entry per env id, as rl-zoo's yaml.safe_load reads it.
+# Shared settings are written once with YAML anchors and merge keys: `default: &default` holds the reference
+# settings, each env entry starts from them (`<<: *default`) and adds its own, and each ENV@PRESET entry starts
+# from its env's entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
+# Reference entries: OGBench's impls/agents/hiql.py: Gaussian actors, 3x512 MLPs, fixed std 1.
+# ENV@cpu: the same sizes as nfhiql.yml's CPU entries, so the two compare like for like.
 
-default:
+default: &default
   n_timesteps: 1000000
   policy: MultiInputPolicy
   learning_rate: 0.0003
@@ -23,30 +26,40 @@ default:
   eval_episodes: 50
   policy_kwargs: "dict(value_hidden=(512, 512, 512), high_actor_kwargs=dict(hidden=(512, 512, 512)), low_actor_kwargs=dict(hidden=(512, 512, 512)))"
 
-pointmaze-medium-navigate-v0:
+pointmaze-medium-navigate-v0: &pointmaze-medium
+  <<: *default
   subgoal_steps: 25
 
-pointmaze-large-navigate-v0:
+pointmaze-large-navigate-v0: &pointmaze-large
+  <<: *default
   subgoal_steps: 25
 
 antmaze-medium-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
 antmaze-large-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
 antsoccer-medium-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
 antsoccer-arena-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
 cube-single-play-v0:
+  <<: *default
   subgoal_steps: 10
 
 scene-play-v0:
+  <<: *default
   subgoal_steps: 10
+
 pointmaze-medium-navigate-v0@cpu:
+  <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
@@ -54,9 +67,9 @@ pointmaze-medium-navigate-v0@cpu:
   policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
 
 pointmaze-large-navigate-v0@cpu:
+  <<: *pointmaze-large
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
   eval_episodes: 10
   policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
-

@@ -1,11 +1,15 @@
-# NF-HIQL hyperparameters, in rl-zoo's format (env-id keys merged over `default`; ENV@PRESET entries
-# list only what differs from ENV).
+# NF-HIQL hyperparameters, in rl-zoo's format: one complete entry per env id, as rl-zoo's yaml.safe_load reads it.
+# Shared settings are written once with YAML anchors and merge keys: `default: &default` holds the reference
+# settings, each env entry starts from them (`<<: *default`) and adds its own, and each ENV@PRESET entry starts
+# from its env's entry (`<<: *pointmaze-medium`) and overrides what the preset changes. A key written in an
+# entry wins over the merged ones.
 # Reference entries: OGBench's HIQL settings (impls/agents/hiql.py) with both actors replaced by
 # conditional RealNVP flows (our defaults: 4 affine couplings of 2x256, chosen in benchmarks/RESULTS.md).
 # ENV@cpu: sized for a 2-core CPU (the main job `sb3-nfhiql train` uses pointmaze-medium-navigate-v0@cpu).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
+# Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 
-default:
+default: &default
   n_timesteps: 1000000
   policy: MultiInputPolicy
   learning_rate: 0.0003
@@ -26,30 +30,40 @@ default:
   eval_episodes: 50
   policy_kwargs: "dict(value_hidden=(512, 512, 512), high_actor_kwargs=dict(n_couplings=4, hidden=(256, 256)), low_actor_kwargs=dict(n_couplings=4, hidden=(256, 256)))"
 
-pointmaze-medium-navigate-v0:
+pointmaze-medium-navigate-v0: &pointmaze-medium
+  <<: *default
   subgoal_steps: 25
 
-pointmaze-large-navigate-v0:
+pointmaze-large-navigate-v0: &pointmaze-large
+  <<: *default
   subgoal_steps: 25
 
-antmaze-medium-navigate-v0:
+antmaze-medium-navigate-v0: &antmaze-medium
+  <<: *default
   subgoal_steps: 25
 
 antmaze-large-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
 antsoccer-medium-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
 antsoccer-arena-navigate-v0:
+  <<: *default
   subgoal_steps: 25
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
+  <<: *default
   subgoal_steps: 10
 
 scene-play-v0:
+  <<: *default
   subgoal_steps: 10
+
 pointmaze-medium-navigate-v0@cpu:
+  <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
@@ -57,6 +71,7 @@ pointmaze-medium-navigate-v0@cpu:
   policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
 
 pointmaze-large-navigate-v0@cpu:
+  <<: *pointmaze-large
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
@@ -64,6 +79,7 @@ pointmaze-large-navigate-v0@cpu:
   policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
 
 antmaze-medium-navigate-v0@authors:
+  <<: *antmaze-medium
   batch_size: 256
   expectile: 0.9
   high_alpha: 0.3
@@ -73,6 +89,7 @@ antmaze-medium-navigate-v0@authors:
   policy_kwargs: "dict(value_hidden=(512, 512, 512), optimizer_class=th.optim.AdamW, high_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64), low_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64))"
 
 cube-single-play-v0@authors:
+  <<: *cube-single
   batch_size: 256
   expectile: 0.9
   high_alpha: 0.3
@@ -80,4 +97,3 @@ cube-single-play-v0@authors:
   subgoal_steps: 40
   subgoal_space: state
   policy_kwargs: "dict(value_hidden=(512, 512, 512), optimizer_class=th.optim.AdamW, high_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64), low_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64))"
-

@@ -142,16 +142,23 @@ class GoalDataset:
         """Keep a uniformly random set of whole episodes, chosen by ``seed`` (the paper's 50% regime).
 
         :param fraction: share of the episodes to keep, in (0, 1]
-        :param num_episodes: number of episodes to keep (the first ones if ``fraction`` is None)
+        :param num_episodes: number of episodes to keep (the first ones if ``fraction`` is None, else an upper
+            bound); more than the dataset holds is a ``ValueError``
         :param seed: seed of the episode choice
         """
         check_fraction(fraction)
         check_num_episodes(num_episodes)
         total = self.num_episodes
+        if num_episodes is not None and num_episodes > total:
+            # An error, not a silent cap: asking for more episodes than exist means the wrong file or a wrong belief
+            # about its size, and a run on fewer episodes than planned would only show in its results.
+            raise ValueError(
+                f"num_episodes: expected at most {total} (the episodes of {self.name}), found {num_episodes}"
+            )
         if fraction is None and num_episodes is None:
             return self
         if fraction is None:
-            return self.select_episodes(np.arange(min(num_episodes, total)))
+            return self.select_episodes(np.arange(num_episodes))
         keep = max(1, int(round(fraction * total)))
         if num_episodes is not None:
             keep = min(keep, num_episodes)
@@ -211,6 +218,13 @@ def validate_arrays(observations: object, actions: object, achieved_goals: objec
         if not np.isfinite(arr).all():
             bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
             raise _field_error(field, "finite values", f"NaN or inf at row {bad}")
+    if not terminals.any():
+        # Never one long episode: relabelling would take goals and subgoals across what are really separate runs.
+        raise _field_error(
+            "terminals", "True on the last row of each episode",
+            f"no episode end in its {n} rows; set it True on each episode's last row (only the last row for a "
+            "single trajectory)",
+        )
     if not terminals[-1]:
         raise _field_error("terminals", "True on the last row (every episode must end)", "False")
     ends = np.flatnonzero(terminals)

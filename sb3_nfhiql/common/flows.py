@@ -362,6 +362,10 @@ class ConditionalRealNVP(ConditionalHead):
     def _zero(self, context: Tensor) -> Tensor:
         return self.forward_transform(context.new_zeros(context.shape[0], self.dim), context)[0]
 
+    def push(self, u: Tensor, context: Tensor) -> tuple[Tensor, Tensor]:
+        x, log_det = self.forward_transform(u, context)
+        return x, standard_normal_log_prob(u) - log_det
+
     def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
         """``f(0; c)`` as a NumPy spec: the context encoder (``f"{prefix}.enc.*"``) and each transform ``k``
         (``f"{prefix}.t{k}.*"``), in order from ``u`` to ``x``.
@@ -369,7 +373,7 @@ class ConditionalRealNVP(ConditionalHead):
         :param prefix: prefix of the array names
         :param arrays: where the arrays are written
         :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
-        :return: the spec, or None for a strategy other than "zero" or a part the runtime lacks
+        :return: the spec, or None for a strategy the runtime lacks ("best_of_n", "temperature") or a part it lacks
         """
         strategy = self._runtime_strategy(ConditionalRealNVP)
         if strategy is None or not describes(self, ConditionalRealNVP, "forward_transform"):
@@ -382,8 +386,12 @@ class ConditionalRealNVP(ConditionalHead):
             transforms.append(export(f"{prefix}.t{k}", written, copy) if export is not None else None)
         if encoder is None or any(t is None for t in transforms):
             return None
+        spec = {"type": "flow", "strategy": strategy, "dim": self.dim, "encoder": encoder, "transforms": transforms}
+        if strategy == "mode":  # a constant of the head (fixed seed), always a copy
+            written[f"{prefix}.points"] = self.mode_points(self.n_samples, self.best_of_n_temperature).numpy()
+            spec["points"] = f"{prefix}.points"
         arrays.update(written)
-        return {"type": "flow", "strategy": strategy, "dim": self.dim, "encoder": encoder, "transforms": transforms}
+        return spec
 
     def max_log_scale(self) -> Tensor:
         """Largest ``|log-scale|`` of the couplings in the last pass (and of the LU diagonals), detached."""

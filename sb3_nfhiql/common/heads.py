@@ -20,7 +20,10 @@ from torch import Tensor, nn
 from sb3_nfhiql.common.networks import describes, export_mlp, mlp, reference_init_
 from sb3_nfhiql.common.runtime import RUNTIME_STRATEGIES
 
-DETERMINISTIC_STRATEGIES = ("zero", "best_of_n", "temperature")
+DETERMINISTIC_STRATEGIES = ("zero", "mode", "best_of_n", "temperature")
+# Seed of the fixed base points of the "mode" strategy: the same points in every process, so that a deterministic
+# predict gives the same action for the same observation, in PyTorch and in the NumPy runtime.
+MODE_POINTS_SEED = 20261215
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -95,6 +98,32 @@ class ConditionalHead(nn.Module, ABC):
     def _zero(self, context: Tensor) -> Tensor:
         """The sample of base noise ``u = 0`` (the mean for a Gaussian)."""
 
+    def push(self, u: Tensor, context: Tensor) -> tuple[Tensor, Tensor]:
+        """``x = f(u; c)`` for given base points and ``log pi(x | c)``, both per row (for the "mode" strategy).
+
+        :param u: ``[B, dim]`` base points
+        :param context: ``[B, context_dim]``
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no push; it cannot use the 'mode' strategy")
+
+    def mode_points(self, n: int, spread: float) -> Tensor:
+        """The fixed base points of the "mode" strategy, ``[n, dim]``: ``u = 0`` first, then ``n - 1`` draws of
+        ``spread * N(0, I)`` from a generator with a fixed seed (the same points in every process)."""
+        generator = torch.Generator().manual_seed(MODE_POINTS_SEED + self.dim)
+        points = torch.randn(max(n - 1, 0), self.dim, generator=generator, dtype=torch.float64) * spread
+        return torch.cat([torch.zeros(1, self.dim, dtype=torch.float64), points]).float()
+
+    def _mode(self, context: Tensor) -> Tensor:
+        n, batch = self.n_samples, context.shape[0]
+        cache = self.__dict__.get("_mode_points_cache")
+        if cache is None or cache[0] != (n, self.best_of_n_temperature) or cache[1].device != context.device:
+            cache = ((n, self.best_of_n_temperature), self.mode_points(n, self.best_of_n_temperature).to(context.device))
+            self.__dict__["_mode_points_cache"] = cache
+        u = cache[1].to(context.dtype).repeat_interleave(batch, dim=0)  # [n * B, dim], point-major
+        x, log_p = self.push(u, context.repeat(n, 1))
+        best = log_p.view(n, batch).argmax(0)  # the first point wins ties: u = 0
+        return x.view(n, batch, self.dim).gather(0, best.view(1, -1, 1).expand(1, -1, self.dim)).squeeze(0)
+
     @abstractmethod
     def max_log_scale(self) -> Tensor:
         """Largest absolute log-scale of the head (scalar tensor, detached), for monitoring."""
@@ -128,6 +157,9 @@ class ConditionalHead(nn.Module, ABC):
         """A single "greedy" output per context row, ``[B, dim]``.
 
         - "zero": push ``u = 0`` through the head (the mean for a Gaussian; not the mode of a flow);
+        - "mode": of ``n_samples`` FIXED base points (``u = 0`` and ``n_samples - 1`` points of spread
+          ``best_of_n_temperature``, the same in every call), the output of highest log-density, per row: a
+          reproducible search for the mode (for a Gaussian, the mean);
         - "best_of_n": of ``n_samples`` candidates drawn at ``best_of_n_temperature``, the one of highest
           log-density, chosen per row;
         - "temperature": one sample at ``deterministic_temperature``.
@@ -139,6 +171,8 @@ class ConditionalHead(nn.Module, ABC):
         self._check_strategy(strategy)
         if strategy == "zero":
             return self._zero(context)
+        if strategy == "mode":
+            return self._mode(context)
         if strategy == "temperature":
             return self.sample(context, self.deterministic_temperature)
         x, log_p = self._candidates(context, self.n_samples, self.best_of_n_temperature)
@@ -166,6 +200,8 @@ class ConditionalHead(nn.Module, ABC):
             return None
         if not describes(self, ConditionalHead, "deterministic") or not describes(self, cls, "_zero"):
             return None  # a subclass changed the deterministic output: the export would describe the old one
+        if self.deterministic_strategy == "mode" and not describes(self, cls, "_mode", "push", "mode_points"):
+            return None
         return self.deterministic_strategy
 
     def entropy(self, context: Tensor, n_samples: int = 16) -> Tensor:
@@ -264,6 +300,13 @@ class DiagGaussianHead(ConditionalHead):
     def _zero(self, context: Tensor) -> Tensor:
         return self.mean_layer(self.trunk(context))
 
+    def push(self, u: Tensor, context: Tensor) -> tuple[Tensor, Tensor]:
+        mean, log_std = self.mean_and_log_std(context)
+        return mean + u * log_std.exp(), standard_normal_log_prob(u) - log_std.expand_as(mean).sum(-1)
+
+    def _mode(self, context: Tensor) -> Tensor:
+        return self._zero(context)  # a Gaussian's density peaks at its mean
+
     def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
         """The mean ``mean_layer(trunk(c))`` as a NumPy spec (``"strategy": "zero"``), or None for another
         strategy or a layer the runtime lacks.
@@ -273,6 +316,8 @@ class DiagGaussianHead(ConditionalHead):
         :param copy: copy the weights, or view them (CPU only: the arrays then follow in-place updates)
         """
         strategy = self._runtime_strategy(DiagGaussianHead)
+        if strategy == "mode":
+            strategy = "zero"  # the mode of a Gaussian is its mean (DiagGaussianHead._mode)
         if strategy is None:
             return None
         written: dict[str, np.ndarray] = {}

@@ -14,6 +14,7 @@ import time
 import warnings
 import zipfile
 from collections import deque
+from collections.abc import Mapping
 from typing import Any, ClassVar, Optional, TypeVar, Union
 
 import numpy as np
@@ -28,6 +29,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_nfhiql.common import allocator, sources
 from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.episodes import DatasetWarning, subsample_loaded, training_warnings
 from sb3_nfhiql.common.networks import polyak_update
 from sb3_nfhiql.common import save_util
 from sb3_nfhiql.common.utils import (
@@ -75,7 +77,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         gradient step on (:func:`sb3_nfhiql.common.allocator.keep_freed_memory`, process-wide): the large
         temporaries of a step then stop page-faulting, 7-15% faster at the default sizes; the process keeps its
         peak heap
-    :param dataset_kwargs: arguments of ``load_dataset`` when ``dataset`` is a path or a name
+    :param dataset_kwargs: arguments of ``load_dataset`` when ``dataset`` is a path or a name; next to a loaded
+        :class:`GoalDataset`, only ``fraction``, ``num_episodes`` and ``seed`` apply (the rest is a ``TypeError``)
     :param tensorboard_log: TensorBoard folder
     :param verbose: 0 silent, 1 info
     :param device: ``"auto"``, ``"cpu"``, ``"cuda"``
@@ -109,6 +112,14 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             raise ValueError(f"batch_size: expected an integer >= 1, found {batch_size!r}")
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm: expected None or a value > 0, found {max_grad_norm!r}")
+        if dataset is not None and not isinstance(dataset, (GoalDataset, str, os.PathLike)):
+            raise TypeError(
+                f"dataset: expected a GoalDataset, a path or a dataset name, found {type(dataset).__name__}"
+            )
+        if dataset_kwargs is not None and not isinstance(dataset_kwargs, Mapping):
+            raise TypeError(
+                f"dataset_kwargs: expected a dict of load_dataset arguments, found {type(dataset_kwargs).__name__}"
+            )
         if isinstance(env, str):
             env = sources.make_env(env)
         super().__init__(
@@ -151,11 +162,21 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
 
     # ---- setup ------------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
+        # load() builds the model with no env and no dataset and sets the spaces before calling this: only a model
+        # really set up without either has no spaces here (the policy would name the missing action space instead).
+        if self.observation_space is None or self.action_space is None:
+            raise ValueError(
+                f"{type(self).__name__}: expected a dataset (dataset=: a GoalDataset, a path or a dataset name) or an "
+                "env (env=) to take the observation and action spaces from, found dataset=None and env=None"
+            )
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self._policy_args())
         self.policy = self.policy.to(self.device)
-        if self.dataset is not None:
+        if isinstance(self.dataset, GoalDataset):
+            # Resolved already: by __init__ (dataset_kwargs applied), or given to load() as it is.
+            self._attach_dataset(self.dataset)
+        elif self.dataset is not None:  # a path or a name given to load(dataset=...)
             self.set_dataset(self.dataset)
 
     def _policy_args(self) -> dict[str, Any]:
@@ -163,16 +184,37 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
 
     @staticmethod
     def _resolve_dataset(dataset: Union[str, os.PathLike, GoalDataset, None], **kwargs: Any) -> Optional[GoalDataset]:
-        """A :class:`GoalDataset` as it is; a name or a path read by the installed loader (:mod:`.sources`)."""
-        if dataset is None or isinstance(dataset, GoalDataset):
-            return dataset
+        """A :class:`GoalDataset` subsampled by ``kwargs`` (any other option is a ``TypeError``: it is never dropped);
+        a name or a path read by the installed loader (:mod:`.sources`)."""
+        if dataset is None:
+            return None
+        if isinstance(dataset, GoalDataset):
+            return subsample_loaded(dataset, kwargs, "dataset_kwargs") if kwargs else dataset
         return sources.load_dataset(dataset, **kwargs)
 
     def set_dataset(self, dataset: Union[str, os.PathLike, GoalDataset], **kwargs: Any) -> None:
-        """Attach the training data (checked against the model's spaces) and build the sampler on the model's device."""
-        dataset = self._resolve_dataset(dataset, **(kwargs or self.dataset_kwargs))
-        assert dataset is not None
+        """Attach the training data (checked against the model's spaces) and build the sampler on the model's device.
+
+        :param dataset: a :class:`GoalDataset`, or a path or a name for the installed loader
+        :param kwargs: arguments of ``load_dataset``. For a path or a name, none means the model's
+            ``dataset_kwargs``; a :class:`GoalDataset` is taken as it is unless ``kwargs`` subsample it
+            (``fraction``, ``num_episodes``, ``seed``; any other is a ``TypeError``)
+        """
+        if dataset is None or not isinstance(dataset, (GoalDataset, str, os.PathLike)):
+            raise TypeError(
+                f"dataset: expected a GoalDataset, a path or a dataset name, found {type(dataset).__name__}"
+            )
+        # The model's dataset_kwargs say how to read its source; a dataset already in memory was read by the caller.
+        options = kwargs if kwargs or isinstance(dataset, GoalDataset) else self.dataset_kwargs
+        resolved = self._resolve_dataset(dataset, **options)
+        assert resolved is not None
+        self._attach_dataset(resolved)
+
+    def _attach_dataset(self, dataset: GoalDataset) -> None:
+        """Check ``dataset`` against the model, warn where it is degenerate for it, and build the sampler."""
         self.check_dataset(dataset)
+        for message in training_warnings(dataset, self.batch_size, getattr(self.sampling, "subgoal_steps", None)):
+            warnings.warn(message, DatasetWarning, stacklevel=4)
         self.dataset = dataset
         if self.num_timesteps == 0:
             # A trained model keeps the statistics it was trained with (they are part of its input scaling).

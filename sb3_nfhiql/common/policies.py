@@ -16,7 +16,7 @@ from stable_baselines3.common.utils import ConstantSchedule
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.flows import ConditionalRealNVP
 from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
-from sb3_nfhiql.common.hierarchy import as_goal_batch
+from sb3_nfhiql.common.hierarchy import as_goal_batch, episode_starts
 from sb3_nfhiql.common.networks import as_array, describes
 from sb3_nfhiql.common.runtime import FORMAT_VERSION, NumpyPolicy
 
@@ -236,7 +236,7 @@ class GoalConditionedPolicy(BasePolicy):
         if engine is None or (engine and engine.stale()):
             engine = self._build_numpy_policy()
             self.__dict__["_numpy_engine"] = engine
-        if not engine or rows * engine.largest_layer > NUMPY_PREDICT_MAX_WORK:
+        if not engine or rows * engine.rows_per_observation * engine.largest_layer > NUMPY_PREDICT_MAX_WORK:
             return None
         return engine
 
@@ -370,15 +370,20 @@ class FlatGoalPolicy(GoalConditionedPolicy):
     ) -> tuple[np.ndarray, Optional[Any]]:
         """Flat action for each env; the policy is stateless, so ``state`` comes back unchanged.
 
-        :param observation: Dict with ``observation`` and ``desired_goal``, unbatched or ``(n_envs, dim)``
+        :param observation: Dict with ``observation`` and ``desired_goal`` (finite values), unbatched or
+            ``(n_envs, dim)``
+        :param state: returned as it is
+        :param episode_start: ``[n_envs]`` bools, one per env (unused, but checked as in hierarchical policies)
+        :param deterministic: the head's deterministic strategy, else a sample at the policy's temperature
         :return: actions (float32, within the action bounds) and ``state``
         """
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)
         engine = self._numpy_policy(deterministic, self._rows(observation))
         if engine is not None:
-            return engine.predict(observation, None, None)[0], state
+            return engine.predict(observation, None, episode_start)[0], state
         obs_np, goal_np, unbatched = self._as_batch(observation)
+        episode_starts(episode_start, len(obs_np))
         obs = th.as_tensor(obs_np, device=self.device)
         goal = th.as_tensor(goal_np, device=self.device)
         actions = self.act(obs, goal, deterministic).cpu().numpy()

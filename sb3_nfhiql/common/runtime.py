@@ -30,7 +30,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from sb3_nfhiql.common.hierarchy import PolicyState, as_goal_batch, hierarchical_step
+from sb3_nfhiql.common.hierarchy import PolicyState, as_goal_batch, episode_starts, hierarchical_step
 
 try:  # exact GELU is x * Phi(x); SciPy's ndtr is Phi in one call
     from scipy.special import ndtr as _normal_cdf
@@ -50,7 +50,7 @@ except ImportError:  # pragma: no cover - exercised on boards without SciPy
 FORMAT_VERSION = 3
 READABLE_VERSIONS = (1, 2, 3)
 #: The deterministic strategies of a head that the runtime runs ("zero": ``u = 0`` through the head).
-RUNTIME_STRATEGIES = ("zero",)
+RUNTIME_STRATEGIES = ("zero", "mode")
 #: The inputs each context may name, by head.
 CONTEXT_INPUTS = {"actor": ("obs", "goal"), "high": ("obs", "goal"), "low": ("obs", "subgoal")}
 #: What may happen to the high head's output before it is a subgoal (None: nothing).
@@ -157,7 +157,8 @@ class SpecRunner:
         if head["type"] != "flow":
             raise ValueError(f"head: unknown type {head['type']!r}")
         steps = [self._transform(t) for t in head["transforms"]]
-        return ("flow", head["dim"], self._layers(head["encoder"]), steps)
+        points = self.arrays[head["points"]] if strategy == "mode" else None
+        return ("flow", head["dim"], self._layers(head["encoder"]), steps, points)
 
     def _ensemble(self, spec: dict[str, Any]) -> list[list[tuple[Any, ...]]]:
         """One layer list per member, on views of the stacked arrays.
@@ -198,12 +199,16 @@ class SpecRunner:
         return x.astype(np.float32, copy=False)
 
     @classmethod
-    def _step(cls, step: tuple[Any, ...], x: np.ndarray, features: np.ndarray) -> np.ndarray:
+    def _step(
+        cls, step: tuple[Any, ...], x: np.ndarray, features: np.ndarray, log_det: Optional[np.ndarray] = None
+    ) -> np.ndarray:
         """One transform on ``x``, which must be the caller's own array: a coupling updates it in place.
 
         :param step: the resolved transform
         :param x: ``[n, dim]``
         :param features: ``[n, features]`` context features, read by couplings
+        :param log_det: ``[n]``, where ``log|det dx/du|`` is accumulated (None: not computed). The LU mixing's
+            is the same for every row and is left out: only differences between rows are used.
         """
         if step[0] == "coupling":
             _, split, bound, net = step
@@ -215,6 +220,8 @@ class SpecRunner:
                 log_scale /= bound
                 np.tanh(log_scale, out=log_scale)
                 log_scale *= bound
+            if log_det is not None:
+                log_det += log_scale.sum(-1)
             np.exp(log_scale, out=log_scale)
             rest *= log_scale  # x is this loop's own array (zeros, a permuted copy, or a view): no concatenation
             rest += shift
@@ -225,6 +232,8 @@ class SpecRunner:
             return x[:, step[1]]
         if step[0] == "lu":
             return x @ step[1]
+        if log_det is not None:  # log(1 - tanh(y)^2), without the cancellation for large |y|
+            log_det += (2.0 * (np.log(2.0) - x - np.logaddexp(0.0, -2.0 * x))).sum(-1)
         return np.tanh(x)
 
     @classmethod
@@ -236,12 +245,34 @@ class SpecRunner:
         """
         if head[0] == "gaussian":
             return cls._sequential(head[1], context)
-        _, dim, encoder, steps = head
+        _, dim, encoder, steps, points = head
         features = cls._sequential(encoder, context)
+        if points is not None:
+            return cls._flow_mode(steps, points, features)
         x = np.zeros((len(context), dim), np.float32)
         for step in steps:
             x = cls._step(step, x, features)
         return x
+
+    @classmethod
+    def _flow_mode(cls, steps: list[tuple[Any, ...]], points: np.ndarray, features: np.ndarray) -> np.ndarray:
+        """The "mode" strategy: of the fixed base points, the output of highest log-density, per row.
+
+        :param steps: the resolved transforms
+        :param points: ``[n_points, dim]`` base points (``u = 0`` first)
+        :param features: ``[n, features]``
+        """
+        n_points, rows = len(points), len(features)
+        u = np.repeat(points, rows, axis=0)  # point-major, as the PyTorch head
+        x = u.copy()
+        log_p = -0.5 * np.square(u).sum(-1)
+        log_det = np.zeros(len(u), np.float32)
+        tiled = np.tile(features, (n_points, 1))
+        for step in steps:
+            x = cls._step(step, x, tiled, log_det)
+        log_p -= log_det
+        best = log_p.reshape(n_points, rows).argmax(0)
+        return np.ascontiguousarray(x.reshape(n_points, rows, -1)[best, np.arange(rows)])
 
     @classmethod
     def _ensemble_forward(cls, members: list[list[tuple[Any, ...]]], x: np.ndarray) -> np.ndarray:
@@ -310,6 +341,11 @@ class NumpyPolicy(SpecRunner):
         self._contexts = {name: tuple(spec[name + "_context"]) for name in names}
         self._heads = {name: self._head(spec[name]) for name in names}
         self._subgoal = spec.get("subgoal")
+        #: rows a head runs per observation (its base points for the "mode" strategy): the products of a call are
+        #: ``rows * rows_per_observation`` high
+        self.rows_per_observation = max(
+            (len(h[4]) for h in self._heads.values() if h[0] == "flow" and h[4] is not None), default=1
+        )
 
     def _context(self, head: str, obs: np.ndarray, other: np.ndarray) -> np.ndarray:
         """The context of ``head`` as its spec states it.
@@ -349,18 +385,21 @@ class NumpyPolicy(SpecRunner):
     ) -> tuple[np.ndarray, Optional[PolicyState]]:
         """Deterministic action(s) for a Dict observation, unbatched or ``(n_envs, dim)``.
 
-        :param observation: Dict with ``observation`` and ``desired_goal``
-        :param state: the previous state of a hierarchical policy (None: plan for every env)
-        :param episode_start: ``[n_envs]`` bools
+        :param observation: Dict with ``observation`` and ``desired_goal`` (finite values)
+        :param state: the previous state of a hierarchical policy (None: plan for every env), as ``predict``
+            returned it; ignored by a flat policy
+        :param episode_start: ``[n_envs]`` bools, one per env
         :param deterministic: ignored: the export is the deterministic policy
         :return: actions and the next state (None for a flat policy)
         """
         obs, goal, unbatched = as_goal_batch(observation, self.obs_dim, self.goal_dim)
         if self.spec["kind"] == "flat":
+            episode_starts(episode_start, len(obs))  # unused by a flat policy, but a wrong length is a caller's bug
             actions = self._clip(self._head_mode(self._heads["actor"], self._context("actor", obs, goal)))
         else:
             actions, state = hierarchical_step(
-                obs, goal, state, episode_start, self.spec["subgoal_update_interval"], self._propose, self._act
+                obs, goal, state, episode_start, self.spec["subgoal_update_interval"], self._propose, self._act,
+                subgoal_dim=self.spec.get("subgoal_dim"),
             )
         return (actions[0] if unbatched else actions), state
 

@@ -49,8 +49,8 @@ def load_dataset(
     :param source: a dataset, a path or a dataset name
     :param fraction: share of the training episodes to keep, in (0, 1]; whole episodes, drawn uniformly by ``seed``
         (the paper's "50% of the data" regime). Ignored with ``split="val"``: the validation split is never reduced.
-    :param num_episodes: number of episodes to keep (the first ones when ``fraction`` is None, else an upper bound).
-        Ignored with ``split="val"``.
+    :param num_episodes: number of episodes to keep (the first ones when ``fraction`` is None, else an upper bound);
+        more than the source holds raises ``ValueError`` with both counts. Ignored with ``split="val"``.
     :param seed: seed of the episode choice
     :param split: ``"train"`` or ``"val"``. For a file ``foo.npz`` (or ``foo.hdf5``) the validation split is the file
         ``foo-val.npz`` beside it; built-in datasets provide their own; Minari datasets have none.

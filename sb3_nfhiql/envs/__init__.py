@@ -17,6 +17,7 @@ from sb3_nfhiql.envs.goal_env import (
     register_goal_envs,
     registered_goal_env_ids,
 )
+from sb3_nfhiql.envs.goal_rewards import GoalPart, GoalSuccessRule, ogbench_success_rule
 from sb3_nfhiql.envs.wrappers import OGBenchGoalEnv, RoboticsMazeGoalEnv, TaskSchedule, robotics_maze_tasks
 from sb3_nfhiql.envs.maze_oracle import MazeOracle, MazeOraclePolicy, RandomPolicy, bfs_distances
 
@@ -26,6 +27,8 @@ __all__ = [
     "GOAL_ENV_TIME_LIMITS",
     "NAMESPACE",
     "GoalEnvFactory",
+    "GoalPart",
+    "GoalSuccessRule",
     "MazeOracle",
     "MazeOraclePolicy",
     "OGBenchGoalEnv",
@@ -39,6 +42,7 @@ __all__ = [
     "is_robotics_maze_id",
     "make_goal_env",
     "make_goal_vec_env",
+    "ogbench_success_rule",
     "register_goal_envs",
     "registered_goal_env_ids",
     "robotics_maze_tasks",

@@ -2,6 +2,10 @@
 OGBench tasks and gymnasium-robotics mazes, with ``is_success``, termination on success and pinned evaluation tasks.
 
 A pinned task is injected into EVERY reset, because SB3's VecEnvs auto-reset without ``options``.
+
+Each wrapper has gymnasium-robotics' ``compute_reward(achieved_goal, desired_goal, info)``, vectorised over batches
+of goals: SB3's ``check_env`` calls it on any env whose observation holds ``achieved_goal`` and ``desired_goal``, and
+``HerReplayBuffer`` relabels rewards with it.
 """
 
 from __future__ import annotations
@@ -13,7 +17,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_nfhiql.envs.goal_rewards import GoalSuccessRule, ogbench_success_rule
+
 TaskSpec = Union[None, int, Sequence[int]]
+# gymnasium-robotics mazes report success (and pay the sparse reward) within this distance of the goal.
+_MAZE_SUCCESS_RADIUS = 0.45
 
 
 class TaskSchedule:
@@ -99,11 +107,23 @@ class _GoalWrapperBase(gym.Wrapper):
     def _convert(self, obs: Any, info: dict, reset: bool) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Union[float, np.ndarray]:
+        """The step reward for given goals, as gymnasium-robotics' GoalEnv defines it (HER relabels with it).
+
+        :param achieved_goal: ``[goal_dim]`` or a batch ``[B, goal_dim]``
+        :param desired_goal: same shape as ``achieved_goal``
+        :param info: the step's info dict, or one per row (unused by the rules here)
+        :return: a float for one pair of goals, ``float64 [B]`` for a batch
+        """
+        raise NotImplementedError
+
 
 class OGBenchGoalEnv(_GoalWrapperBase):
     """OGBench env as a goal env: goals are full observations, the goal comes from ``info["goal"]`` at reset.
 
     A reset with an explicit ``seed`` also seeds numpy's global RNG, which OGBench uses for start and goal noise.
+    The step reward and ``is_success`` are OGBench's own (from the simulator); :meth:`compute_reward` gives the same
+    reward from goal vectors (:mod:`sb3_nfhiql.envs.goal_rewards`), with OGBench's default ``success_timing="post"``.
 
     :param env: an OGBench env (state-based), already time-limited
     :param task_id: evaluation task(s) 1..5 to inject on every reset; ``None`` lets OGBench pick at random
@@ -119,10 +139,32 @@ class OGBenchGoalEnv(_GoalWrapperBase):
         self.observation_space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
         self._goal = np.zeros(base.shape, np.float32)
         self._check_tasks(self.task_ids)
+        self._success_rule: Optional[GoalSuccessRule] = None
 
     @property
     def num_tasks(self) -> Optional[int]:
         return getattr(self.env.unwrapped, "num_tasks", None)
+
+    @property
+    def success_rule(self) -> GoalSuccessRule:
+        """OGBench's success rule on goal vectors, built on first use: it reads the simulator's settings, and an
+        OGBench env without a known rule should still step and reset."""
+        if self._success_rule is None:
+            goal_dim = int(self.observation_space["desired_goal"].shape[0])
+            self._success_rule = ogbench_success_rule(self.env.unwrapped, goal_dim)
+        return self._success_rule
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Union[float, np.ndarray]:
+        """OGBench's step reward for given goals: ``float(success)`` (``success - 1``, or the manipulation tasks'
+        per-object count, in OGBench's single-task mode).
+
+        :param achieved_goal: ``[goal_dim]`` or a batch ``[B, goal_dim]``
+        :param desired_goal: same shape as ``achieved_goal``
+        :param info: the step's info dict, or one per row (unused: success depends on the goals alone)
+        :return: a float for one pair of goals, ``float64 [B]`` for a batch
+        """
+        reward = self.success_rule.reward(achieved_goal, desired_goal)
+        return float(reward) if reward.ndim == 0 else reward
 
     def _task_options(self, options: Optional[dict[str, Any]]) -> tuple[dict[str, Any], Optional[int]]:
         options = dict(options or {})
@@ -180,6 +222,9 @@ class RoboticsMazeGoalEnv(_GoalWrapperBase):
 
     Task ``i`` (1-based) is the ``i``-th pair of :func:`robotics_maze_tasks`, passed as the env's own
     ``options=dict(reset_cell=..., goal_cell=...)``; the reset and goal positions keep the env's position noise.
+    The step reward is the maze's own ``compute_reward`` on the float32 goals this wrapper returns, so that
+    :meth:`compute_reward` on those goals gives it exactly (the maze computes it on float64 goals, which a dense
+    reward ``exp(-distance)`` would keep apart in its last bits).
 
     :param env: a gymnasium-robotics maze env
     :param task_id: task(s) to inject on every reset; ``None`` keeps the env's random start and goal
@@ -214,3 +259,26 @@ class RoboticsMazeGoalEnv(_GoalWrapperBase):
 
     def _convert(self, obs: Any, info: dict, reset: bool) -> dict[str, np.ndarray]:
         return {k: np.asarray(v, dtype=np.float32) for k, v in obs.items()}
+
+    def step(self, action: Any) -> tuple[dict, SupportsFloat, bool, bool, dict]:
+        obs, _, terminated, truncated, info = super().step(action)
+        reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        return obs, reward, terminated, truncated, info
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Union[float, np.ndarray]:
+        """The maze's own reward for given goals (sparse: 1 within 0.45 of the goal, else 0; dense:
+        ``exp(-distance)``); a maze without ``compute_reward`` gets the sparse rule, the one it reports as success.
+
+        :param achieved_goal: ``[2]`` or a batch ``[B, 2]``
+        :param desired_goal: same shape as ``achieved_goal``
+        :param info: the step's info dict, or one per row
+        :return: a float for one pair of goals, ``float64 [B]`` for a batch
+        """
+        achieved, desired = np.asarray(achieved_goal), np.asarray(desired_goal)
+        maze_reward = getattr(self.env.unwrapped, "compute_reward", None)
+        if maze_reward is not None:
+            reward = np.asarray(maze_reward(achieved, desired, info), dtype=np.float64)
+        else:
+            distance = np.linalg.norm(achieved.astype(np.float64) - desired.astype(np.float64), axis=-1)
+            reward = (distance <= _MAZE_SUCCESS_RADIUS).astype(np.float64)
+        return float(reward) if reward.ndim == 0 else reward

@@ -1,8 +1,9 @@
 """D4RL-style flat HDF5 files (``.hdf5``/``.h5``): ``observations``, ``actions``, ``terminals`` and/or ``timeouts``.
 
 Row ``i`` is ``(s_i, a_i)`` with no next-observation row: a row flagged by ``terminals`` or ``timeouts`` is the last
-row of its episode, and so is the file's last row. Every row keeps its own action (no shifting). ``observations``
-may be a group of Minari-style sub-keys (``observations/observation``, ``observations/achieved_goal``).
+row of its episode, and so is the file's last row. A file that flags no row at all is refused rather than read as one
+long episode (flag its last row if it really is one trajectory). Every row keeps its own action (no shifting).
+``observations`` may be a group of Minari-style sub-keys (``observations/observation``, ``observations/achieved_goal``).
 ``achieved_goals`` (or ``observations/achieved_goal``) gives the goal space when present; stored desired goals
 (``infos/goal``, ``goals``) are not used: goals are states then, with a warning suggesting ``goal_indices``. Other
 keys (``rewards``, ...) are ignored. For a file ``foo.hdf5`` the validation split is the file ``foo-val.hdf5``
@@ -100,10 +101,10 @@ def read_file(
         if "achieved_goals" in file:
             goals = _read_h5_dataset(file, "achieved_goals", where)
         ends: Optional[np.ndarray] = None
-        for key in ("terminals", "timeouts"):
-            if key in file:
-                flags = as_bool_flags(key, _read_h5_dataset(file, key, where), where)
-                ends = flags if ends is None else _or_flags(ends, flags, where)
+        present = [key for key in ("terminals", "timeouts") if key in file]
+        for key in present:
+            flags = as_bool_flags(key, _read_h5_dataset(file, key, where), where)
+            ends = flags if ends is None else _or_flags(ends, flags, where)
         has_desired = "goals" in file or ("infos" in file and "goal" in file["infos"])
 
     if goals is None and goal_indices is None and has_desired:
@@ -118,7 +119,19 @@ def read_file(
         # D4RL has no next-observation row: the flagged row is its episode's last, and the file's last row ends one.
         terminals = terminals.copy()
         terminals[-1] = True
-    return build(where, name or path.stem, observations, actions, terminals, goals, goal_indices, clip_actions)
+    dataset = build(where, name or path.stem, observations, actions, terminals, goals, goal_indices, clip_actions)
+    if not ends.any():
+        # Checked once the fields are known to be well formed (their errors come first, as for an .npz). Without it
+        # the forced last row above would make the whole file one episode, and relabelling would then draw goals
+        # and subgoals across what are really separate runs; an .npz without any end is refused the same way. A
+        # file that really is one trajectory says so by flagging its last row.
+        flagged = f"field {present[0]!r}" if len(present) == 1 else "fields 'terminals' and 'timeouts'"
+        raise DatasetError(
+            f"{where}: dataset {flagged}: expected True on the last row of each episode, found no episode end "
+            f"in its {len(ends)} rows; mark each episode's last row with 'terminals' (the episode ended) or "
+            "'timeouts' (a time limit cut it), e.g. timeouts[-1] = True if the file holds a single trajectory"
+        )
+    return dataset
 
 
 def _read_h5_dataset(group: Any, key: str, where: str) -> np.ndarray:

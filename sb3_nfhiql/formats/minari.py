@@ -9,7 +9,8 @@ numeric order.
 A Minari episode with T actions and T + 1 observations becomes T + 1 rows; the last row gets a zero action (never a
 training target). ``observation`` is the state and ``achieved_goal`` the goal space; a Box observation space means
 goals are states; ``desired_goal`` is not used (goals are relabelled in hindsight). The dataset is named after the
-metadata's ``dataset_id``. Minari datasets have no validation split.
+metadata's ``dataset_id``. Minari datasets have no validation split. Episode ends come from the file's episode groups,
+so every episode ends (the flat formats refuse a file that marks no end); a file without episodes is refused.
 
 ``join_contiguous_episodes=True`` rejoins episodes recorded without resets (the D4RL-style Minari mazes, where each
 episode starts where the previous one stopped): an episode is joined with the next when the next one's first
@@ -130,6 +131,16 @@ def read_directory(
     except ImportError:
         minari = None
     if minari is not None:
+        spaces_known = isinstance(metadata, dict) and (
+            {"observation_space", "action_space"} <= set(metadata) or isinstance(metadata.get("env_spec"), str)
+        )
+        if not spaces_known:
+            # minari asserts on this with an empty message; the spaces (or the env to make them) are its minimum
+            found = f"keys {sorted(metadata)}" if isinstance(metadata, dict) else type(metadata).__name__
+            raise DatasetError(
+                f"{data_dir}: metadata.json: expected 'observation_space' and 'action_space' (or 'env_spec'), "
+                f"which minari needs to read a dataset, found {found}"
+            )
         episodes = _read_with_minari(minari, data_dir)
     else:
         fmt = metadata.get("data_format", "hdf5") if isinstance(metadata, dict) else None

@@ -30,7 +30,9 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     :param subgoal_space: ``"rep"``: subgoals are ``phi(s, s_{t+k})`` (HIQL); ``"state"``: the standardised future goal view
     :param value_hidden: hidden widths of each value head and of ``goal_rep``
     :param value_layer_norm: LayerNorm in the value heads and ``goal_rep``
-    :param actor_head: ``"flow"`` (NF-HIQL) or ``"gaussian"`` (HIQL)
+    :param actor_head: ``"flow"`` (NF-HIQL) or ``"gaussian"`` (HIQL), for both levels
+    :param high_actor_head: the high level's head, overriding ``actor_head`` (None: ``actor_head``)
+    :param low_actor_head: the low level's head, overriding ``actor_head`` (None: ``actor_head``)
     :param high_actor_kwargs: constructor arguments of the high-level head
     :param low_actor_kwargs: constructor arguments of the low-level head
     :param subgoal_update_interval: steps a sampled subgoal is held at prediction time (1 re-plans every step)
@@ -50,6 +52,8 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         value_hidden: Sequence[int] = (512, 512, 512),
         value_layer_norm: bool = True,
         actor_head: str = "flow",
+        high_actor_head: Optional[str] = None,
+        low_actor_head: Optional[str] = None,
         high_actor_kwargs: Optional[dict[str, Any]] = None,
         low_actor_kwargs: Optional[dict[str, Any]] = None,
         subgoal_update_interval: int = 1,
@@ -60,13 +64,15 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     ) -> None:
         if subgoal_space not in SUBGOAL_SPACES:
             raise ValueError(f"subgoal_space: expected one of {SUBGOAL_SPACES}, found {subgoal_space!r}")
-        if actor_head not in ACTOR_HEADS:
-            raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
+        for name, head in (("actor_head", actor_head), ("high_actor_head", high_actor_head), ("low_actor_head", low_actor_head)):
+            if head not in ACTOR_HEADS and not (head is None and name != "actor_head"):
+                raise ValueError(f"{name}: expected one of {ACTOR_HEADS}, found {head!r}")
         if not (isinstance(subgoal_update_interval, (int, np.integer)) and subgoal_update_interval >= 1):
             raise ValueError(f"subgoal_update_interval: expected an integer >= 1, found {subgoal_update_interval!r}")
         self.rep_dim, self.subgoal_space = rep_dim, subgoal_space
         self.value_hidden, self.value_layer_norm = tuple(value_hidden), value_layer_norm
         self.actor_head = actor_head
+        self.high_actor_head, self.low_actor_head = high_actor_head, low_actor_head
         self.high_actor_kwargs = dict(high_actor_kwargs or {})
         self.low_actor_kwargs = dict(low_actor_kwargs or {})
         self.subgoal_update_interval = int(subgoal_update_interval)
@@ -87,12 +93,14 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         self.target_value = copy.deepcopy(self.value)
         self.target_value.requires_grad_(False)
         high_kwargs = dict(self.high_actor_kwargs)
-        if self.actor_head == "flow" and self.subgoal_space == "rep":
+        high_head = self.high_actor_head or self.actor_head
+        if high_head == "flow" and self.subgoal_space == "rep":
             # phi lies on a sphere, which has no finite maximum-likelihood density: noise keeps the flow from
             # shrinking onto it (docs/DESIGN.md, "Target noise").
             high_kwargs.setdefault("noise_std", 0.05)
-        self.high_actor = make_head(self.actor_head, self.subgoal_dim, self.obs_dim + self.goal_dim, high_kwargs)
-        self.low_actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.subgoal_dim, self.low_actor_kwargs)
+        self.high_actor = make_head(high_head, self.subgoal_dim, self.obs_dim + self.goal_dim, high_kwargs)
+        low_head = self.low_actor_head or self.actor_head
+        self.low_actor = make_head(low_head, self.action_dim, self.obs_dim + self.subgoal_dim, self.low_actor_kwargs)
         self.register_buffer("subgoal_mean", th.zeros(self.goal_dim))
         self.register_buffer("subgoal_std", th.ones(self.goal_dim))
 
@@ -172,7 +180,13 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         """Hierarchical action: re-plan a subgoal per env when its episode starts, when it has been held for
         ``subgoal_update_interval`` steps or when the desired goal changed; then the low-level action.
 
-        :return: actions and the next state (pass it back, as with RecurrentPPO)
+        :param observation: Dict with ``observation`` and ``desired_goal`` (finite values), unbatched or
+            ``(n_envs, dim)``
+        :param state: None, or the state the previous call returned for the same envs
+        :param episode_start: ``[n_envs]`` bools, one per env
+        :param deterministic: the heads' deterministic strategy, else a sample at the policy's temperature
+        :return: actions and the next state (pass it back, as with RecurrentPPO); bad inputs raise ``ValueError``
+            or ``TypeError`` naming the key or the part of the state (``sb3_nfhiql.common.hierarchy``)
         """
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)
@@ -189,7 +203,8 @@ class NFHIQLPolicy(GoalConditionedPolicy):
             return self.act(self._tensor(obs), self._tensor(subgoal), deterministic).cpu().numpy()
 
         actions, state = hierarchical_step(
-            obs_np, goal_np, state, episode_start, self.subgoal_update_interval, propose, act
+            obs_np, goal_np, state, episode_start, self.subgoal_update_interval, propose, act,
+            subgoal_dim=self.subgoal_dim,
         )
         actions = actions.reshape((len(obs_np), *self.action_space.shape))
         return (actions[0] if unbatched else actions), state
@@ -210,6 +225,8 @@ class NFHIQLPolicy(GoalConditionedPolicy):
             value_hidden=self.value_hidden,
             value_layer_norm=self.value_layer_norm,
             actor_head=self.actor_head,
+            high_actor_head=self.high_actor_head,
+            low_actor_head=self.low_actor_head,
             high_actor_kwargs=self.high_actor_kwargs,
             low_actor_kwargs=self.low_actor_kwargs,
             subgoal_update_interval=self.subgoal_update_interval,

@@ -1,0 +1,231 @@
+"""The shipped YAML files (zoo_configs/*.yml): complete for rl-zoo's plain ``yaml.safe_load``, resolved by
+``read_hyperparams`` exactly as the 0.4.0 files were, and user files written the older way still merged."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import pathlib
+from typing import Any
+
+import pytest
+import yaml
+
+from sb3_nfhiql.algos import ALGO_PATHS, get_algo
+from sb3_nfhiql.hyperparams import (
+    RESERVED_KEYS,
+    constructor_keys,
+    eval_policy_kwargs,
+    is_complete_entry,
+    read_hyperparams,
+)
+
+CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "zoo_configs"
+ENV = "pointmaze-medium-navigate-v0"
+ENVS = (
+    "pointmaze-medium-navigate-v0", "pointmaze-large-navigate-v0", "antmaze-medium-navigate-v0",
+    "antmaze-large-navigate-v0", "antsoccer-medium-navigate-v0", "antsoccer-arena-navigate-v0",
+    "cube-single-play-v0", "scene-play-v0",
+)
+# An env id no file lists: every reader falls back to ``default`` (as rl-zoo does).
+UNLISTED = "unlisted-env-v0"
+
+# ---- What the 0.4.0 reader (``default`` <- ``ENV`` <- ``ENV@PRESET``) gave on the 0.4.0 files, written out.
+_COMMON = {
+    "n_timesteps": 1000000, "policy": "MultiInputPolicy", "learning_rate": 0.0003, "batch_size": 1024,
+    "discount": 0.99, "actor_p_curgoal": 0.0, "actor_p_trajgoal": 1.0, "actor_p_randomgoal": 0.0, "eval_episodes": 50,
+}
+_VALUE = {"tau": 0.005, "expectile": 0.7, "value_p_curgoal": 0.2, "value_p_trajgoal": 0.5, "value_p_randomgoal": 0.3}
+_HIER = {**_COMMON, **_VALUE, "high_alpha": 3.0, "low_alpha": 3.0, "rep_dim": 10, "subgoal_space": "rep"}
+_CPU = {"n_timesteps": 10000, "batch_size": 256, "compile_losses": True, "eval_episodes": 10}
+_FLOW_AUTHORS = (
+    "dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), "
+    "context_features=64)"
+)
+_AUTHORS = {
+    "batch_size": 256, "expectile": 0.9, "high_alpha": 0.3, "low_alpha": 0.3, "subgoal_steps": 40,
+    "subgoal_space": "state",
+    "policy_kwargs": f"dict(value_hidden=(512, 512, 512), optimizer_class=th.optim.AdamW, "
+                     f"high_actor_kwargs={_FLOW_AUTHORS}, low_actor_kwargs={_FLOW_AUTHORS})",
+}
+
+
+def _hier_kwargs(actor: str) -> str:
+    return f"dict(value_hidden=(512, 512, 512), high_actor_kwargs={actor}, low_actor_kwargs={actor})"
+
+
+def _cpu_hier_kwargs(actor: str) -> str:
+    return f"dict(value_hidden=(256, 256, 256), high_actor_kwargs={actor}, low_actor_kwargs={actor})"
+
+
+# Per file: the ``default`` entry, what each env entry adds, and the presets (env, preset) -> what they add.
+_FILES: dict[str, tuple[dict[str, Any], dict[str, dict[str, Any]], dict[str, dict[str, Any]]]] = {
+    "gcbc": (
+        {**_COMMON, "policy_kwargs": "dict(actor_kwargs=dict(hidden=(512, 512, 512)))"},
+        {},
+        {"cpu": {**_CPU, "policy_kwargs": "dict(actor_kwargs=dict(hidden=(256, 256, 256)))"}},
+    ),
+    "gciql": (
+        {**_COMMON, **_VALUE, "alpha": 3.0,
+         "policy_kwargs": "dict(value_hidden=(512, 512, 512), actor_kwargs=dict(hidden=(512, 512, 512)))"},
+        {},
+        {"cpu": {**_CPU, "policy_kwargs":
+                 "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"}},
+    ),
+    "nfgciql": (
+        {**_COMMON, **_VALUE, "alpha": 3.0,
+         "policy_kwargs": "dict(value_hidden=(512, 512, 512), actor_kwargs=dict(n_couplings=4, hidden=(256, 256)))"},
+        {},
+        {"cpu": {**_CPU, "policy_kwargs":
+                 "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"}},
+    ),
+    "hiql": (
+        {**_HIER, "policy_kwargs": _hier_kwargs("dict(hidden=(512, 512, 512))")},
+        {env: {"subgoal_steps": 10 if env in ("cube-single-play-v0", "scene-play-v0") else 25} for env in ENVS},
+        {"cpu": {**_CPU, "policy_kwargs": _cpu_hier_kwargs("dict(hidden=(256, 256, 256))")}},
+    ),
+    "nfhiql": (
+        {**_HIER, "policy_kwargs": _hier_kwargs("dict(n_couplings=4, hidden=(256, 256))")},
+        {env: {"subgoal_steps": 10 if env in ("cube-single-play-v0", "scene-play-v0") else 25} for env in ENVS},
+        {"cpu": {**_CPU, "policy_kwargs": _cpu_hier_kwargs("dict(n_couplings=4, hidden=(128, 128))")},
+         "authors": _AUTHORS},
+    ),
+}
+_PRESET_ENVS = {
+    "cpu": ("pointmaze-medium-navigate-v0", "pointmaze-large-navigate-v0"),
+    "authors": ("antmaze-medium-navigate-v0", "cube-single-play-v0"),
+}
+
+
+def expected_resolutions(algo: str) -> dict[str, dict[str, Any]]:
+    """``key -> resolved entry`` for every key of the 0.4.0 file of ``algo`` (and an unlisted env id)."""
+    default, per_env, presets = _FILES[algo]
+    out = {"default": dict(default), UNLISTED: dict(default)}
+    for env in ENVS:
+        out[env] = {**default, **per_env.get(env, {})}
+    for preset, changes in presets.items():
+        for env in _PRESET_ENVS[preset]:
+            out[f"{env}@{preset}"] = {**out[env], **changes}
+    return out
+
+
+# sha256 of the resolutions that the 0.4.0 reader itself gave on the 0.4.0 files (computed with that reader before
+# the files moved to anchors): it pins the table above to what users were getting, not to what we retyped.
+RESOLUTIONS_SHA256 = "c25934b07270de45cd85c8dca271cdb5319e3603c0b2811a8474ac4d2d6c1b6d"
+
+
+def _digest() -> str:
+    table = {f"{algo}:{key}": raw for algo in sorted(_FILES) for key, raw in expected_resolutions(algo).items()}
+    return hashlib.sha256(json.dumps(table, sort_keys=True).encode()).hexdigest()
+
+
+def test_expected_table_is_the_old_readers_output() -> None:
+    assert sorted(_FILES) == sorted(ALGO_PATHS), "a registered algorithm has no expected resolutions"
+    assert _digest() == RESOLUTIONS_SHA256
+
+
+def _file_keys(algo: str) -> list[str]:
+    return list(yaml.safe_load((CONFIGS / f"{algo}.yml").read_text()))
+
+
+@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+def test_shipped_files_resolve_as_before(algo: str) -> None:
+    path, cls = CONFIGS / f"{algo}.yml", get_algo(algo)
+    expected = expected_resolutions(algo)
+    assert sorted(_file_keys(algo)) == sorted(k for k in expected if k != UNLISTED), "entries added or removed"
+    for key, raw in expected.items():
+        env_id, _, preset = key.partition("@")
+        hp = read_hyperparams(path, env_id, cls, preset or "reference")
+        assert hp.raw == raw, key
+        assert hp.entry == ("default" if key == UNLISTED else key)
+        assert (hp.n_timesteps, hp.policy, hp.env_kwargs, hp.dataset) == (raw["n_timesteps"], raw["policy"], {}, None)
+        kwargs = {k: v for k, v in raw.items() if k not in RESERVED_KEYS}
+        kwargs["policy_kwargs"] = eval_policy_kwargs(raw["policy_kwargs"])
+        assert hp.algo_kwargs == kwargs, key
+
+
+@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+def test_every_entry_is_complete_for_a_plain_safe_load(algo: str) -> None:
+    """What rl-zoo sees: each entry alone, every key one the algorithm or our wrapper accepts."""
+    path, cls = CONFIGS / f"{algo}.yml", get_algo(algo)
+    data = yaml.safe_load(path.read_text())
+    allowed = constructor_keys(cls) | set(RESERVED_KEYS)
+    for key, entry in data.items():
+        assert is_complete_entry(entry), f"{path.name}[{key!r}] lacks n_timesteps or policy"
+        assert isinstance(entry["n_timesteps"], int) and entry["n_timesteps"] >= 1, key
+        assert entry["policy"] in cls.policy_aliases, key
+        assert not set(entry) - allowed, f"{path.name}[{key!r}]: keys {sorted(set(entry) - allowed)}"
+        eval_policy_kwargs(entry["policy_kwargs"], f"{path.name}[{key!r}]")
+        # A plain load and our reader agree, so rl-zoo and `sb3-nfhiql train` run the same settings.
+        env_id, _, preset = key.partition("@")
+        assert read_hyperparams(path, env_id, cls, preset or "reference").raw == entry, key
+
+
+def test_headers_describe_the_anchor_layout() -> None:
+    for path in sorted(CONFIGS.glob("*.yml")):
+        text = path.read_text()
+        header = text[: text.index("\ndefault:")]
+        assert "<<: *default" in header and "safe_load" in header, path.name
+        assert "SPEC" not in text, path.name
+
+
+def _write(tmp_path: pathlib.Path, data: Any) -> pathlib.Path:
+    path = tmp_path / "conf.yml"
+    path.write_text(data if isinstance(data, str) else yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+def test_files_written_the_old_way_still_merge(tmp_path: pathlib.Path, algo: str) -> None:
+    """The 0.4.0 layout (entries listing only their differences) gives the same resolutions as before."""
+    default, per_env, presets = _FILES[algo]
+    old: dict[str, Any] = {"default": default, **{env: per_env.get(env, {}) for env in ENVS}}
+    for preset, changes in presets.items():
+        old.update({f"{env}@{preset}": changes for env in _PRESET_ENVS[preset]})
+    path, cls = _write(tmp_path, old), get_algo(algo)
+    for key, raw in expected_resolutions(algo).items():
+        env_id, _, preset = key.partition("@")
+        assert read_hyperparams(path, env_id, cls, preset or "reference").raw == raw, key
+
+
+def test_complete_entry_stands_alone(tmp_path: pathlib.Path) -> None:
+    # As in rl-zoo, a complete entry is not merged over default: a key its author left out stays out.
+    path = _write(tmp_path, {
+        "default": {"n_timesteps": 5, "policy": "MultiInputPolicy", "batch_size": 8, "discount": 0.9},
+        ENV: {"n_timesteps": 7, "policy": "MultiInputPolicy", "tau": 0.01},
+        f"{ENV}@cpu": {"tau": 0.02},
+    })
+    cls = get_algo("nfhiql")
+    assert read_hyperparams(path, ENV, cls).raw == {"n_timesteps": 7, "policy": "MultiInputPolicy", "tau": 0.01}
+    # An incomplete preset merges over its env's entry, complete or not.
+    hp = read_hyperparams(path, ENV, cls, preset="cpu")
+    assert hp.raw == {"n_timesteps": 7, "policy": "MultiInputPolicy", "tau": 0.02} and hp.n_timesteps == 7
+
+
+def test_incomplete_entries_merge_over_default_and_env(tmp_path: pathlib.Path) -> None:
+    path = _write(tmp_path, {
+        "default": {"n_timesteps": 5, "policy": "MultiInputPolicy", "batch_size": 8},
+        ENV: {"n_timesteps": 7, "batch_size": 64},  # no policy: still a list of differences
+        f"{ENV}@cpu": {"tau": 0.02},
+        f"{UNLISTED}@cpu": {"batch_size": 16},  # a preset of an env without its own entry: over default
+    })
+    cls = get_algo("nfhiql")
+    expected = {"n_timesteps": 7, "policy": "MultiInputPolicy", "batch_size": 64, "tau": 0.02}
+    assert read_hyperparams(path, ENV, cls, preset="cpu").raw == expected
+    assert read_hyperparams(path, UNLISTED, cls, preset="cpu").raw == {
+        "n_timesteps": 5, "policy": "MultiInputPolicy", "batch_size": 16}
+
+
+def test_anchors_and_merge_keys_keep_the_key_check(tmp_path: pathlib.Path) -> None:
+    path = _write(tmp_path, (
+        "default: &default\n  n_timesteps: 5\n  policy: MultiInputPolicy\n"
+        f"{ENV}: &env\n  <<: *default\n  batch_size: 64\n"
+        f"{ENV}@cpu:\n  <<: *env\n  bacth_size: 32\n"
+    ))
+    cls = get_algo("nfhiql")
+    assert read_hyperparams(path, ENV, cls).algo_kwargs == {"batch_size": 64}
+    with pytest.raises(ValueError, match=r"bacth_size.*NFHIQL"):
+        read_hyperparams(path, ENV, cls, preset="cpu")
+    bad = _write(tmp_path, f"default:\n  n_timesteps: 5\n{ENV}: [1, 2]\n")
+    with pytest.raises(ValueError, match=rf"\[{ENV!r}\]: expected a mapping, found list"):
+        read_hyperparams(bad, ENV, cls)
