@@ -1,99 +1,60 @@
 """The paper's comparison: algorithms x tasks x data fraction x seeds, in the OGBench protocol.
 
     python benchmarks/compare.py --config cpu --seeds 0 1 2 --workers 2          # sized for a 2-core CPU
-    python benchmarks/compare.py --config full --device cuda --seeds 0 1 2 3 4    # the paper's protocol (1M steps)
+    python benchmarks/compare.py --config full --gpus-per-run 0.5 --seeds 0 1 2 3 4   # the paper's protocol (1M steps)
+    python benchmarks/compare.py --config full --address auto ...                 # the same on a Ray cluster
     python benchmarks/compare.py --report-only --out benchmarks/out/compare       # table and plots from raw results
     python benchmarks/compare.py --config cpu --max-episodes 100 --out benchmarks/out/scarce  # 100 vs 50 episodes
 
-Each run trains from a fresh copy of the dataset (``fraction`` keeps a seeded random half of the episodes; the
-seed of the split is the run's seed), evaluates on the 5 tasks at regular points, and reports the mean of the
-last three evaluations (OGBench: 800k, 900k, 1M). Raw results go to ``runs.jsonl``; ``table.md`` has the paper's
-form (mean +- std over seeds); ``curves.png`` and ``fractions.png`` the plots.
+The runs are a sweep (:func:`sb3_nfhiql.tune.sweep.sweep`, one Ray task per run, Ray embedded on this machine
+unless ``--address`` names a cluster): each is ``sb3-nfhiql train`` with the config's preset, into
+``OUT/ALGO/ENV_N``, with ``fraction`` a seeded random half of the episodes (the seed of the split is the run's
+seed), evaluated on the 5 tasks at regular points. The figure of a run is the mean of its last three evaluations
+(OGBench: 800k, 900k, 1M). Raw results go to ``OUT/runs.jsonl`` (re-running skips finished runs and retries failed
+ones); ``table.md`` has the paper's form (mean +- std over seeds); ``curves.png`` and ``fractions.png`` the plots.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
-import json
-import multiprocessing as mp
 import pathlib
 import statistics
-import time
+import sys
 from typing import Any
 
 CONFIGS: dict[str, dict[str, Any]] = {
     # zoo_configs' ENV@cpu entries, a few evaluations with few episodes: fits a 2-core CPU.
     "cpu": dict(
         preset="cpu", algos=["nfhiql", "hiql"], tasks=["pointmaze-medium-navigate-v0"], fractions=[1.0, 0.5],
-        n_timesteps=None, n_evals=4, episodes_per_task=10, n_eval_envs=10,
+        n_timesteps=None, n_evals=4, episodes_per_task=10,
     ),
     # The paper's / OGBench's protocol: reference entries, 1M steps, evaluations every 100k, 50 episodes per task.
     "full": dict(
         preset="reference", algos=["nfhiql", "hiql", "gciql", "nfgciql", "gcbc"],
         tasks=["pointmaze-medium-navigate-v0", "pointmaze-large-navigate-v0", "antmaze-medium-navigate-v0",
                "antsoccer-medium-navigate-v0", "antsoccer-arena-navigate-v0", "cube-single-play-v0", "scene-play-v0"],
-        fractions=[1.0, 0.5], n_timesteps=1_000_000, n_evals=10, episodes_per_task=50, n_eval_envs=10,
+        fractions=[1.0, 0.5], n_timesteps=1_000_000, n_evals=10, episodes_per_task=50,
     ),
 }
+ALGO_ORDER = ["nfhiql", "hiql", "nfgciql", "gciql", "gcbc"]
 
 
-@dataclasses.dataclass
-class Run:
-    algo: str
-    task: str
-    fraction: float
-    seed: int
-    preset: str
-    n_timesteps: int | None
-    n_evals: int
-    episodes_per_task: int
-    n_eval_envs: int
-    device: str
-    threads: int
-    data_dir: str
-    max_episodes: int | None = None
+def report_rows(out: pathlib.Path) -> list[dict[str, Any]]:
+    """The finished runs of ``out/runs.jsonl`` (the latest row of each), with ``task`` and ``final`` (the mean of
+    the last three evaluations); rows written before compare.py ran on the sweep already carry both.
 
+    :param out: the comparison's folder
+    """
+    from sb3_nfhiql.tune.sweep import read_runs
 
-def run_one(run: Run) -> dict[str, Any]:
-    import torch as th
-
-    from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.datasets import load_dataset
-    from sb3_nfhiql.evaluation import GoalEvalCallback
-    from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
-
-    th.set_num_threads(run.threads)
-    started = time.time()
-    cls = get_algo(run.algo)
-    hp = read_hyperparams(default_config_path(run.algo), run.task, cls, run.preset)
-    steps = run.n_timesteps or hp.n_timesteps
-    kwargs = dict(hp.algo_kwargs)
-    kwargs.pop("dataset_kwargs", None)
-    from sb3_nfhiql.datasets import BUILTIN_DATASETS
-
-    # Built-in datasets are generated; the others (antmaze, antsoccer) are OGBench files the user downloaded.
-    source = hp.dataset or (run.task if run.task in BUILTIN_DATASETS else str(pathlib.Path(run.data_dir) / f"{run.task}.npz"))
-    if run.max_episodes is None:
-        dataset = load_dataset(source, fraction=None if run.fraction == 1.0 else run.fraction, seed=run.seed)
-    else:  # a scarce-data regime: the first max_episodes episodes are "100%", a seeded half of them "50%"
-        dataset = load_dataset(source, num_episodes=run.max_episodes)
-        if run.fraction != 1.0:
-            dataset = dataset.subsample(fraction=run.fraction, seed=run.seed)
-    model = cls(hp.policy, dataset=dataset, seed=run.seed, device=run.device, **kwargs)
-    eval_cb = GoalEvalCallback(
-        run.task, eval_freq=max(steps // run.n_evals, 1), episodes_per_task=run.episodes_per_task,
-        n_envs=run.n_eval_envs, seed=1000 + run.seed, env_kwargs=hp.env_kwargs, verbose=0,
-    )
-    model.learn(steps, callback=eval_cb, log_interval=max(steps // 10, 1))
-    task_success = [list(map(float, t)) for t in eval_cb.evaluations_task_successes]
-    successes = [statistics.mean(t) for t in task_success]  # OGBench: mean over tasks of per-task success
-    return {
-        **dataclasses.asdict(run), "n_timesteps": steps, "episodes": dataset.num_episodes,
-        "timesteps": [int(t) for t in eval_cb.evaluations_timesteps], "success": successes,
-        "task_success": task_success, "final": statistics.mean(successes[-3:]), "seconds": time.time() - started,
-    }
+    rows = []
+    for row in read_runs(out).values():
+        if row.get("status") != "ok" or not row.get("success"):
+            continue
+        rows.append({**row, "task": row.get("task", row["env"]),
+                     "final": row.get("final", statistics.mean(row["success"][-3:]))})
+    return rows
 
 
 def report(out: pathlib.Path) -> str:
@@ -104,8 +65,10 @@ def report(out: pathlib.Path) -> str:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines() if line.strip()]
-    algos = sorted({r["algo"] for r in rows}, key=["nfhiql", "hiql", "nfgciql", "gciql", "gcbc"].index)
+    rows = report_rows(out)
+    if not rows:
+        raise SystemExit(f"{out / 'runs.jsonl'}: expected finished runs, found none")
+    algos = sorted({r["algo"] for r in rows}, key=ALGO_ORDER.index)
     tasks = sorted({r["task"] for r in rows})
     fractions = sorted({r["fraction"] for r in rows}, reverse=True)
 
@@ -182,53 +145,39 @@ def main() -> None:
     parser.add_argument("--fractions", nargs="+", type=float, default=None)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="override the steps of every run")
-    parser.add_argument("--workers", type=int, default=1, help="runs in parallel (one torch thread each)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="runs in parallel on this machine (default: as many as the cores allow)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (and Ray CPUs) per run")
+    parser.add_argument("--gpus-per-run", type=float, default=0, help="GPUs per run (0.5: two runs per GPU)")
+    parser.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
+                        help="torch device (default: cuda with --gpus-per-run > 0, else cpu)")
+    parser.add_argument("--address", default=None, help="Ray cluster to join (auto, HEAD:6379); default: this machine")
     parser.add_argument("--data-dir", default=str(pathlib.Path("~/.ogbench/data").expanduser()),
                         help="folder of OGBench .npz files for tasks without a built-in generator")
     parser.add_argument("--max-episodes", type=int, default=None,
-                        help="keep the first N episodes as the 100%% dataset (a scarce-data regime)")
+                        help="the first N episodes as the 100%% dataset (a scarce-data regime; built-in datasets)")
     parser.add_argument("--out", default="benchmarks/out/compare")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
-        cfg = CONFIGS[args.config]
-        done = set()
-        if (out / "runs.jsonl").exists():  # resume: skip finished runs
-            for line in (out / "runs.jsonl").read_text().splitlines():
-                r = json.loads(line)
-                done.add((r["algo"], r["task"], r["fraction"], r["seed"]))
-        runs = [
-            Run(a, t, f, s, cfg["preset"], args.n_timesteps or cfg["n_timesteps"], cfg["n_evals"],
-                cfg["episodes_per_task"], cfg["n_eval_envs"], args.device, args.threads, args.data_dir, args.max_episodes)
-            for s, t, f, a in itertools.product(
-                args.seeds, args.tasks or cfg["tasks"], args.fractions or cfg["fractions"], args.algos or cfg["algos"]
-            )
-            if (a, t, f, s) not in done
-        ]
-        # Generate each dataset once, before the workers race for it.
-        from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path
+        from sb3_nfhiql.tune.sweep import sweep
 
-        for task in {r.task for r in runs}:
-            if task in BUILTIN_DATASETS:
-                builtin_dataset_path(task, n_workers=args.workers)
-        started = time.time()
-        print(f"{len(runs)} runs, {args.workers} at a time", flush=True)
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(args.workers, maxtasksperchild=1) as pool, open(out / "runs.jsonl", "a") as f:
-            for i, result in enumerate(pool.imap_unordered(run_one, runs), 1):
-                f.write(json.dumps(result) + "\n")
-                f.flush()
-                print(
-                    f"[{i}/{len(runs)}] {result['algo']} {result['task']} {result['fraction']:.0%} seed {result['seed']}:"
-                    f" success {100 * result['final']:.1f}% ({result['seconds']:.0f} s; elapsed {time.time() - started:.0f} s)",
-                    flush=True,
-                )
+        cfg = CONFIGS[args.config]
+        steps = args.n_timesteps or cfg["n_timesteps"]
+        gpus = args.gpus_per_run if args.gpus_per_run or args.device != "cuda" else 1  # Ray hides GPUs otherwise
+        sweep(
+            args.algos or cfg["algos"], args.tasks or cfg["tasks"], args.fractions or cfg["fractions"], args.seeds,
+            preset=cfg["preset"], n_timesteps=steps,
+            # Without a step count, each entry's own: train's default of a quarter of the run is 4 evaluations.
+            eval_freq=max(steps // cfg["n_evals"], 1) if steps else None,
+            eval_episodes=cfg["episodes_per_task"], address=args.address, cpus_per_run=args.threads,
+            gpus_per_run=gpus, log_folder=str(out), data_dir=args.data_dir, dataset_episodes=args.max_episodes,
+            device=args.device, num_cpus=args.workers * args.threads if args.workers else None,
+        )
     print(report(out))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -17,82 +17,46 @@ import pathlib
 import shutil
 import sys
 import time
-import warnings
-from typing import Any, Callable, NoReturn, Optional, Sequence, TypeVar
+from typing import Any, NoReturn, Optional, Sequence
 
-import numpy as np
 import yaml
 
-PROG = "sb3-nfhiql"
-DEFAULT_ENV = "pointmaze-medium-navigate-v0"
-DEFAULT_ALGO = "nfhiql"
-#: Set to 1 (or any value but 0) to see the full traceback of an input error, as ``--debug`` does.
-DEBUG_ENV_VAR = "SB3_NFHIQL_DEBUG"
-TENSORBOARD_INSTALL = 'pip install "sb3-nfhiql[tensorboard]"'
+from sb3_nfhiql.cli_checks import (  # noqa: F401 - the command line's public names stay importable from here
+    MissingExtraError,
+    error_line,
+    debug_requested,
+    run_reporting_errors,
+    quiet_third_party_notices,
+    _check_int,
+    _check_device,
+    _check_folder,
+    _set_threads,
+    _kv,
+    require_tensorboard,
+    _space_width,
+    goal_env_widths,
+    check_widths,
+    PROG,
+    DEFAULT_ENV,
+    DEFAULT_ALGO,
+    DEBUG_ENV_VAR,
+    TENSORBOARD_INSTALL,
+    USER_ERRORS,
 
-
-class MissingExtraError(ModuleNotFoundError):
-    """An optional dependency that a flag needs is not installed (the message names the extra to install)."""
-
-
-#: Exceptions that mean "the input is wrong": reported in one line, exit status 2. Anything else is a bug and keeps
-#: its traceback. The package's own errors (DatasetError, HyperparamsError, CheckpointError, ManifestError) are
-#: ValueError subclasses.
-USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, TypeError, KeyError, FileNotFoundError, MissingExtraError)
-
-_T = TypeVar("_T")
-
-
-# ---- one-line errors ---------------------------------------------------------------------------------------
-def error_line(exc: BaseException) -> str:
-    """The message of ``exc`` on one line (a KeyError's message without the quotes ``str`` adds).
-
-    :param exc: the exception
-    """
-    if isinstance(exc, KeyError) and len(exc.args) == 1 and isinstance(exc.args[0], str):
-        text = exc.args[0]
-    else:
-        text = str(exc)
-    text = " ".join(part.strip() for part in text.splitlines() if part.strip())
-    return text or type(exc).__name__
-
-
-def debug_requested(flag: bool = False) -> bool:
-    """Whether input errors should show their traceback: ``--debug`` or ``SB3_NFHIQL_DEBUG`` set (not to 0).
-
-    :param flag: the value of ``--debug``
-    """
-    return bool(flag) or os.environ.get(DEBUG_ENV_VAR, "").strip() not in ("", "0")
-
-
-def run_reporting_errors(fn: Callable[[], _T], prog: str, debug: bool) -> _T | int:
-    """Run ``fn``; an input error (:data:`USER_ERRORS`) prints ``<prog>: error: <message>`` on stderr and gives 2.
-
-    :param fn: the command
-    :param prog: the program name to print
-    :param debug: re-raise instead, so that Python prints the traceback
-    :return: what ``fn`` returns, or 2 after an input error
-    """
-    try:
-        return fn()
-    except USER_ERRORS as exc:
-        if debug:
-            raise
-        print(f"{prog}: error: {error_line(exc)}", file=sys.stderr)
-        return 2
-
-
-def quiet_third_party_notices() -> None:
-    """Drop gymnasium-robotics' import-time notice about its Adroit hand envs, which this package never makes: it
-    is printed on stderr at the first env creation and would precede every one-line error about an env."""
-    try:
-        import farama_notifications
-    except ImportError:
-        return
-    notices = farama_notifications.notifications.get("gymnasium_robotics") or {}
-    for version in [v for v, text in notices.items() if "AdroitHand" in str(text)]:
-        del notices[version]
-
+)
+from sb3_nfhiql.runs import (  # noqa: F401
+    _run_ids,
+    next_run_dir,
+    claim_run_dir,
+    holds_saved_model,
+    _discard_run_dir,
+    model_file_name,
+    find_run_dir,
+    success_table,
+    plot_runs,
+    _plain,
+    _run_config,
+)
 
 # ---- parser ------------------------------------------------------------------------------------------------
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -147,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog=PROG, description=__doc__, formatter_class=_MainHelpFormatter)
     _add_debug(parser, False)
-    sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot}")
+    sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot,optimize,sweep}")
 
     train = sub.add_parser("train", help="train an agent from an offline dataset", formatter_class=_HelpFormatter,
                            description="Train an agent from an offline dataset into LOG_FOLDER/ALGO/ENV_N.")
@@ -207,273 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("-o", "--output", default="learning_curve.png", help="image file to write")
     plot.add_argument("--title", default=None, help="plot title")
     _add_debug(plot, argparse.SUPPRESS)
+
+    from sb3_nfhiql.tune import optimize as tune_optimize
+    from sb3_nfhiql.tune import sweep as tune_sweep
+
+    tune_optimize.add_parser(sub)
+    tune_sweep.add_parser(sub)
     return parser
-
-
-# ---- checks ------------------------------------------------------------------------------------------------
-def _check_int(flag: str, value: Optional[int], minimum: int) -> None:
-    # argparse has made it an int; what it cannot know is the range (a 0 would otherwise be read as "unset").
-    if value is not None and value < minimum:
-        raise ValueError(f"{flag}: expected an integer >= {minimum}, found {value}")
-
-
-def _check_device(device: str) -> None:
-    if device == "cuda":
-        import torch as th
-
-        if not th.cuda.is_available():
-            raise ValueError("--device: expected 'auto' or 'cpu' on this machine, found 'cuda' (no CUDA device)")
-
-
-def _check_folder(flag: str, folder: str) -> None:
-    # The folder is made only when training starts: a file in its place would fail there, after the dataset load.
-    path = pathlib.Path(folder)
-    for p in (path, *path.parents):
-        if p.exists():
-            if not p.is_dir():
-                raise ValueError(f"{flag}: expected a folder, found a file at {str(p)!r}")
-            return
-
-
-def _set_threads(threads: Optional[int]) -> None:
-    _check_int("--threads", threads, 1)
-    if threads is not None:
-        import torch as th
-
-        th.set_num_threads(threads)
-
-
-def _kv(items: Optional[list[str]], flag: str) -> dict[str, Any]:
-    from sb3_nfhiql.hyperparams import HyperparamsError, parse_overrides
-
-    for item in items or []:
-        if ":" not in item:  # parse_overrides would name -params whatever flag the pair came from
-            raise HyperparamsError(f"{flag}: expected key:value, found {item!r}")
-    return parse_overrides(items)
-
-
-def require_tensorboard(folder: str) -> None:
-    """Raise :class:`MissingExtraError` when TensorBoard logging cannot work (SB3's writer needs tensorboard).
-
-    :param folder: the ``-tb`` folder, for the message
-    """
-    try:
-        from torch.utils.tensorboard import SummaryWriter  # noqa: F401  (what SB3's TensorBoard writer imports)
-    except ImportError as exc:
-        raise MissingExtraError(
-            f"-tb/--tensorboard-log {folder!r}: expected the tensorboard package, found it not installed; "
-            f"install it with: {TENSORBOARD_INSTALL}"
-        ) from exc
-
-
-def _space_width(space: Any, key: Optional[str] = None) -> Optional[int]:
-    from gymnasium import spaces
-
-    if key is not None:
-        if not isinstance(space, spaces.Dict) or key not in space.spaces:
-            return None
-        space = space[key]
-    shape = getattr(space, "shape", None)
-    return int(np.prod(shape)) if shape else None
-
-
-def goal_env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Optional[int]]:
-    """The observation, goal and action widths of the goal env ``env_id`` (made once, then closed).
-
-    :param env_id: goal env id
-    :param env_kwargs: arguments of :func:`sb3_nfhiql.envs.make_goal_env`, as the evaluation will pass them
-    :return: ``{"observation": ..., "goal": ..., "action": ...}``
-    """
-    import gymnasium as gym
-
-    from sb3_nfhiql.envs import make_goal_env
-
-    # A probe: the warnings of building the env (gymnasium's float32 casts of the cube envs' bounds, raised when
-    # action_space is first read) come again when the evaluation builds it; here they would only bury the error.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            env = make_goal_env(env_id, **env_kwargs)
-        except gym.error.Error as exc:  # gymnasium's own errors (unregistered id, bad version) are no ValueError
-            raise ValueError(f"--env: cannot make the goal env {env_id!r} with {env_kwargs}: {exc}") from exc
-        try:
-            return {
-                "observation": _space_width(env.observation_space, "observation"),
-                "goal": _space_width(env.observation_space, "desired_goal"),
-                "action": _space_width(env.action_space),
-            }
-        finally:
-            env.close()
-
-
-def check_widths(kind: str, what: str, found: dict[str, Optional[int]], env_id: str,
-                 env: dict[str, Optional[int]]) -> None:
-    """Raise ``ValueError`` naming every width of ``what`` (a dataset or a model) that differs from the env's.
-
-    :param kind: ``"dataset"`` or ``"model"``, as the message names the found widths
-    :param what: the thing checked, as the message names it (``dataset 'x.npz' (x)``)
-    :param found: its observation, goal and action widths
-    :param env_id: the env's id
-    :param env: the env's widths (:func:`goal_env_widths`)
-    """
-    wrong = [
-        f"{key} width: expected {env[key]} (the env's), found {found[key]} (the {kind}'s)"
-        for key in ("observation", "goal", "action")
-        if env.get(key) is not None and found.get(key) != env[key]
-    ]
-    if not wrong:
-        return
-    hint = "train on a dataset recorded in that env, or pass --env with the env the dataset was recorded in"
-    if kind == "model":
-        hint = "pass --env with the env the model was trained on"
-    elif all(w.startswith("goal") for w in wrong):
-        hint += " (dataset_kwargs: goal_indices in the YAML entry chooses the goal columns of the observation)"
-    raise ValueError(f"{what} does not fit the env {env_id!r}: {'; '.join(wrong)}; {hint}")
-
-
-# ---- run folders -------------------------------------------------------------------------------------------
-def _run_ids(root: pathlib.Path, env_id: str) -> list[int]:
-    return sorted(
-        int(p.name.rsplit("_", 1)[1])
-        for p in root.glob(f"{env_id}_*")
-        if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit() and p.name.rsplit("_", 1)[0] == env_id
-    )
-
-
-def next_run_dir(log_folder: str, algo: str, env_id: str) -> pathlib.Path:
-    """rl-zoo's ``LOG/ALGO/ENV_N`` with N one more than the latest (not created here)."""
-    root = pathlib.Path(log_folder) / algo
-    return root / f"{env_id}_{max(_run_ids(root, env_id), default=0) + 1}"
-
-
-def claim_run_dir(log_folder: str, algo: str, env_id: str) -> tuple[pathlib.Path, list[pathlib.Path]]:
-    """Create the next run folder; ``(folder, the parent folders created for it)``.
-
-    :param log_folder: root of the runs
-    :param algo: algorithm name
-    :param env_id: env id
-    """
-    while True:
-        run = next_run_dir(log_folder, algo, env_id)
-        created = [p for p in (run.parent, *run.parent.parents) if not p.exists()]
-        try:
-            # exist_ok=False: two runs started at once must not share a folder; the loser takes the next number.
-            run.mkdir(parents=True, exist_ok=False)
-        except FileExistsError:
-            if run.is_dir():
-                continue
-            raise  # a file where a folder should be: trying the next number would not help
-        return run, created
-
-
-def holds_saved_model(run_dir: pathlib.Path) -> bool:
-    """Whether the run folder holds a model zip (final, best or checkpoint): then a failed run keeps its folder."""
-    return any(p.is_file() for p in run_dir.glob("*.zip"))
-
-
-def _discard_run_dir(run_dir: pathlib.Path, created: Sequence[pathlib.Path]) -> None:
-    shutil.rmtree(run_dir, ignore_errors=True)
-    for folder in created:  # deepest first; only the ones this run created, and only while empty
-        try:
-            folder.rmdir()
-        except OSError:
-            break
-
-
-def model_file_name(env_id: str, load_best: bool = False, load_checkpoint: Optional[int] = None) -> str:
-    """The zip ``enjoy`` loads from a run folder: ``ENV.zip``, ``best_model.zip`` or ``rl_model_N_steps.zip``."""
-    if load_checkpoint is not None:
-        return f"rl_model_{load_checkpoint}_steps.zip"
-    return "best_model.zip" if load_best else f"{env_id}.zip"
-
-
-def find_run_dir(
-    log_folder: str, algo: str, env_id: str, exp_id: int = 0, model_file: Optional[str] = None
-) -> pathlib.Path:
-    """The run folder ``LOG/ALGO/ENV_<exp_id>``, or with ``exp_id`` 0 the latest one holding ``model_file``.
-
-    :param log_folder: root of the runs
-    :param algo: algorithm name
-    :param env_id: env id
-    :param exp_id: run number, 0 for the latest
-    :param model_file: the zip that must be in the run (None: any run folder will do)
-    """
-    root = pathlib.Path(log_folder) / algo
-    ids = _run_ids(root, env_id)
-    if exp_id > 0:
-        run = root / f"{env_id}_{exp_id}"
-        if not run.is_dir():
-            raise FileNotFoundError(
-                f"--exp-id: expected a run folder {run}, found none (runs there: {[f'{env_id}_{i}' for i in ids]})"
-            )
-        if model_file is not None and not (run / model_file).is_file():
-            zips = sorted(p.name for p in run.glob("*.zip"))
-            raise FileNotFoundError(f"--exp-id {exp_id}: expected {run / model_file}, found no such file "
-                                    f"(the run holds {zips or 'no model zip'})")
-        return run
-    for i in reversed(ids):
-        run = root / f"{env_id}_{i}"
-        if model_file is None or (run / model_file).is_file():
-            return run
-    what = f"{root}/{env_id}_N" + (f"/{model_file}" if model_file else "")
-    found = f"run folders without it: {[f'{env_id}_{i}' for i in ids]}" if ids else "no run folder"
-    raise FileNotFoundError(f"--log-folder {log_folder!r}: expected a run {what}, found {found}")
-
-
-def success_table(result: Any) -> str:
-    """Per-task success as a small markdown table."""
-    lines = ["| task | success | mean length |", "|---|---|---|"]
-    for t, s, n in zip(result.task_ids, result.task_success_rates, result.task_mean_lengths):
-        lines.append(f"| {t} | {100 * s:.1f}% | {n:.0f} |")
-    lines.append(f"| **overall** | **{100 * result.overall_success:.1f}%** | |")
-    return "\n".join(lines)
-
-
-def plot_runs(
-    runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: Optional[str] = None
-) -> pathlib.Path:
-    """Success rate vs gradient steps from each run's ``evaluations.npz`` into a PNG."""
-    paths = [pathlib.Path(run) / "evaluations.npz" for run in runs]
-    for path in paths:  # every input is checked before matplotlib is imported or anything is drawn
-        if not path.is_file():
-            raise FileNotFoundError(f"runs: expected {path}, found no file")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for run, path in zip(runs, paths):
-        data = np.load(path, allow_pickle=False)
-        success = 100 * np.asarray(data["successes"], float).mean(axis=1)
-        ax.plot(data["timesteps"], success, marker="o", label=pathlib.Path(run).name)
-    ax.set_xlabel("gradient steps")
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(-2, 102)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title(title or "success vs gradient steps")
-    fig.tight_layout()
-    output = pathlib.Path(output)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        fig.savefig(output, dpi=120)
-    finally:
-        plt.close(fig)
-    return output
-
-
-def _plain(value: Any) -> Any:
-    """``value`` as YAML plain data: ``-params`` may give classes (``nn.ReLU``), which ``safe_dump`` refuses."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, type):
-        return f"{value.__module__}.{value.__qualname__}"
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    return repr(value)
 
 
 # ---- commands ----------------------------------------------------------------------------------------------
@@ -635,74 +339,6 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     return run_dir
 
 
-def _run_config(
-    args: argparse.Namespace,
-    hp: Any,
-    conf: pathlib.Path,
-    preset: str,
-    overrides: dict[str, Any],
-    n_timesteps: int,
-    eval_freq: int,
-    eval_episodes: int,
-    n_eval_envs: int,
-    log_interval: int,
-    source: str,
-    source_path: Optional[str],
-    episodes: Optional[int],
-    cli_eval_env_kwargs: dict[str, Any],
-    eval_env_kwargs: dict[str, Any],
-) -> dict[str, Any]:
-    """What ``config.yml`` records: the YAML entry's keys (``-params`` already merged in) with the values the run
-    used, plus what the command line set; ``set_by_cli`` lists the keys whose value came from a flag.
-
-    :param args: the parsed ``train`` arguments
-    :param hp: the resolved entry
-    :param conf: the YAML file read
-    :param preset: the preset used
-    :param overrides: the ``-params`` values
-    :param n_timesteps: gradient steps of the run
-    :param eval_freq: evaluation period
-    :param eval_episodes: episodes per evaluation task
-    :param n_eval_envs: envs per evaluation task
-    :param log_interval: steps between log lines
-    :param source: the dataset as named
-    :param source_path: the generated file of a built-in dataset, if any
-    :param episodes: episodes of a generated built-in dataset, if set
-    :param cli_eval_env_kwargs: ``--eval-env-kwargs``
-    :param eval_env_kwargs: the evaluation env's arguments (YAML ``env_kwargs`` updated with the flag's)
-    """
-    config: dict[str, Any] = {**_plain(hp.raw), "entry": hp.entry, "conf_file": str(conf), "preset": preset}
-    config.update(
-        n_timesteps=n_timesteps, eval_freq=eval_freq, eval_episodes=eval_episodes, n_eval_envs=n_eval_envs,
-        save_freq=args.save_freq, log_interval=log_interval, seed=args.seed, dataset=str(source),
-    )
-    cli_set = {
-        "n_timesteps": args.n_timesteps, "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
-        "n_eval_envs": args.n_eval_envs, "log_interval": args.log_interval, "dataset": args.dataset,
-        "dataset_fraction": args.dataset_fraction, "dataset_episodes": args.dataset_episodes,
-        "tensorboard_log": args.tensorboard_log, "eval_env_kwargs": args.eval_env_kwargs or None,
-    }
-    set_by_cli = {k for k, v in cli_set.items() if v is not None}
-    set_by_cli |= set(overrides)
-    if args.save_freq != -1:
-        set_by_cli.add("save_freq")
-    if args.seed != 0:
-        set_by_cli.add("seed")
-    if source_path is not None:
-        config["dataset_path"] = source_path
-    if args.dataset_fraction is not None:
-        config["dataset_fraction"] = args.dataset_fraction
-    if episodes is not None:
-        config["dataset_episodes"] = episodes
-    if args.tensorboard_log is not None:
-        config["tensorboard_log"] = args.tensorboard_log
-    if cli_eval_env_kwargs:
-        # env_kwargs stays the YAML's (training and evaluation envs, read back by `enjoy`); these were for evaluation.
-        config["eval_env_kwargs"] = _plain(eval_env_kwargs)
-    config["set_by_cli"] = sorted(set_by_cli)
-    return config
-
-
 def _algo_name_of_zip(path: pathlib.Path) -> Optional[str]:
     """The registry name (``nfhiql``, ...) of the algorithm whose manifest a zip holds; None when it has none."""
     import zipfile
@@ -822,6 +458,14 @@ def _dispatch(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         generate(args)
     elif args.command == "plot":
         print(plot_runs(args.runs, args.output, args.title))
+    elif args.command == "optimize":
+        from sb3_nfhiql.tune import optimize as tune_optimize
+
+        tune_optimize.run(args)
+    elif args.command == "sweep":
+        from sb3_nfhiql.tune import sweep as tune_sweep
+
+        tune_sweep.run(args)
     else:
         parser.print_help()
         return 2

@@ -47,6 +47,9 @@ def register() -> None:
         if env_id not in gym.registry and ("-navigate-" in env_id or "-play-" in env_id or "-stitch-" in env_id):
             gym.register(id=env_id, entry_point=gym.registry[f"{NAMESPACE}/{env_id}"].entry_point,
                          kwargs={"goal_env_id": env_id}, disable_env_checker=True)
+    from sb3_nfhiql.tune.spaces import register_zoo_samplers
+
+    register_zoo_samplers()  # -optimize / --trial-id: our search spaces in rl-zoo3's sampler and converter tables
 
 
 def _flag_value(argv: list[str], *names: str) -> Optional[str]:

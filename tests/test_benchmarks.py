@@ -26,6 +26,20 @@ def test_report_table_and_plots(tmp_path) -> None:
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "fractions.png").stat().st_size > 1000
 
 
+def test_report_reads_the_sweep_rows(tmp_path) -> None:
+    """compare.py runs on sb3_nfhiql.tune.sweep: its rows (env, status, the curve) make the same table, from the
+    latest row of each run, failed ones left out; the figure is the mean of the last three evaluations."""
+    def row(algo, seed, curve, status="ok"):
+        return dict(algo=algo, env="pointmaze-medium-navigate-v0", fraction=1.0, seed=seed, status=status,
+                    timesteps=[1, 2, 3, 4], success=curve, final_success=curve[-1] if curve else None)
+
+    rows = [row("nfhiql", 0, [], "failed"), row("nfhiql", 0, [0.0, 0.3, 0.6, 0.9]), row("nfhiql", 1, [0.9] * 4),
+            row("hiql", 0, [0.0, 0.2, 0.2, 0.2]), row("hiql", 1, [], "failed")]
+    (tmp_path / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
+    table = report(tmp_path)
+    assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2) | 20.0 ± 0.0 (n=1) |" in table
+
+
 def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:
     """benchmarks/gpu_check.py is the one prepared device script: here it must at least run end to end."""
     import gpu_check

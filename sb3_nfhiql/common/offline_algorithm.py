@@ -39,9 +39,6 @@ from sb3_nfhiql.common.utils import (
     NonFiniteError,
     check_matmul_precision,
     float32_matmul_precision,
-    foreign_library,
-    load_source,
-    written_by,
 )
 from sb3_nfhiql.version import __version__
 
@@ -475,36 +472,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             whoever wrote the file: only for files from a source you trust
         :param kwargs: attributes to set on the model (``dataset=...`` attaches training data)
         """
-        label, source = load_source(path)
-        with zipfile.ZipFile(source) as zf:
-            manifest = save_util.read_manifest(zf)
-            written = written_by(zf)
-            if manifest is None:
-                if not allow_pickle:
-                    raise CheckpointError(
-                        f"path {label!r}: this zip has no sb3-nfhiql manifest ({written}); loading it would unpickle "
-                        "its metadata, which can run arbitrary code. If you trust its source, load it with "
-                        f"{cls.__name__}.load(path, allow_pickle=True) (command line: --allow-pickle), then save it "
-                        "again to get a file that loads safely"
-                    )
-                foreign = foreign_library(zf)
-                if foreign:
-                    raise CheckpointError(
-                        f"path {label!r}: this file holds a model of another library (its policy class comes from "
-                        f"{foreign}); load it with that library's load"
-                    )
-                warnings.warn(
-                    f"{label}: loading with allow_pickle=True unpickles the file's metadata; this runs any code it "
-                    "holds: do this only for files from a source you trust",
-                    stacklevel=2,
-                )
-            else:
-                if manifest.get("algorithm") != cls.__name__:
-                    raise CheckpointError(
-                        f"path {label!r}: this file holds a {manifest.get('algorithm')} model; load it with "
-                        f"{manifest.get('algorithm')}.load, not {cls.__name__}.load"
-                    )
-                custom_objects = save_util.safe_custom_objects(label, zf, manifest, cls.policy_aliases, custom_objects)
+        label, source, manifest, written, custom_objects = save_util.open_checkpoint(
+            cls, path, custom_objects, allow_pickle
+        )
         source.seek(0)
         try:
             model = super().load(source, env=env, device=device, custom_objects=custom_objects, **kwargs)
@@ -516,11 +486,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                 f"{written} whose parameters do not match ({str(e).splitlines()[0]}). The layer order and "
                 "initialisation changed in 0.2.0 (CHANGELOG.md): retrain, or load it with the version that wrote it."
             ) from e
-        if manifest is None and not isinstance(model.policy, tuple(cls.policy_aliases.values())):
-            raise CheckpointError(
-                f"path {label!r}: expected a policy of {cls.__name__} ({', '.join(c.__name__ for c in cls.policy_aliases.values())}), "
-                f"found {type(model.policy).__name__}; load the file with the algorithm that wrote it"
-            )
+        if manifest is None:  # unpickled: the class the zip named is only known now
+            save_util.check_policy_class(cls, model, label)
         model.package_version = __version__  # its networks loaded into this version's: a re-save is this version's
         model._restore_rng()  # when the dataset came in through kwargs, the sampler exists already
         return model

@@ -13,9 +13,11 @@ from __future__ import annotations
 import collections
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import sys
+import warnings
 import zipfile
 from typing import Any, Optional
 
@@ -26,6 +28,7 @@ from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, Line
 
 from sb3_nfhiql.common.buffers import GoalSampling, HierarchicalGoalSampling
 from sb3_nfhiql.common.policies import GoalConditionedPolicy
+from sb3_nfhiql.common.utils import CheckpointError, foreign_library, load_source, written_by
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = 1
@@ -249,3 +252,58 @@ def safe_custom_objects(
                 "or allow_pickle=True for a file from a source you trust"
             )
     return {**given, **decoded}
+
+def open_checkpoint(
+    cls: type, path: Any, custom_objects: Optional[dict[str, Any]], allow_pickle: bool
+) -> tuple[str, io.BytesIO, Optional[dict[str, Any]], str, Optional[dict[str, Any]]]:
+    """Read and check a model zip before SB3's loader sees it.
+
+    :param cls: the algorithm class ``load`` was called on
+    :param path: the zip or a file object
+    :param custom_objects: the caller's replacements
+    :param allow_pickle: accept a zip without a manifest (SB3's unpickling)
+    :return: label, the zip's bytes, the manifest (None without one), who wrote it, and the ``custom_objects`` that
+        make SB3 unpickle nothing (with a manifest)
+    """
+    label, source = load_source(path)
+    with zipfile.ZipFile(source) as zf:
+        manifest = read_manifest(zf)
+        written = written_by(zf)
+        if manifest is None:
+            if not allow_pickle:
+                raise CheckpointError(
+                    f"path {label!r}: this zip has no sb3-nfhiql manifest ({written}); loading it would unpickle "
+                    "its metadata, which can run arbitrary code. If you trust its source, load it with "
+                    f"{cls.__name__}.load(path, allow_pickle=True) (command line: --allow-pickle), then save it "
+                    "again to get a file that loads safely"
+                )
+            foreign = foreign_library(zf)
+            if foreign:
+                raise CheckpointError(
+                    f"path {label!r}: this file holds a model of another library (its policy class comes from "
+                    f"{foreign}); load it with that library's load"
+                )
+            warnings.warn(
+                f"{label}: loading with allow_pickle=True unpickles the file's metadata; this runs any code it "
+                "holds: do this only for files from a source you trust",
+                stacklevel=3,
+            )
+        else:
+            if manifest.get("algorithm") != cls.__name__:
+                raise CheckpointError(
+                    f"path {label!r}: this file holds a {manifest.get('algorithm')} model; load it with "
+                    f"{manifest.get('algorithm')}.load, not {cls.__name__}.load"
+                )
+            custom_objects = safe_custom_objects(label, zf, manifest, cls.policy_aliases, custom_objects)
+    source.seek(0)
+    return label, source, manifest, written, custom_objects
+
+
+def check_policy_class(cls: type, model: Any, label: str) -> None:
+    """A model unpickled from a zip without manifest must hold a policy of ``cls``."""
+    expected = tuple(cls.policy_aliases.values())
+    if not isinstance(model.policy, expected):
+        raise CheckpointError(
+            f"path {label!r}: expected a policy of {cls.__name__} ({', '.join(c.__name__ for c in expected)}), "
+            f"found {type(model.policy).__name__}; load the file with the algorithm that wrote it"
+        )

@@ -1,0 +1,227 @@
+"""Run folders in rl-zoo's layout (``LOG/ALGO/ENV_N``): claiming, discarding, finding the latest with a model,
+the run's ``config.yml``, the success table and the learning-curve plot."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import shutil
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+# ---- run folders -------------------------------------------------------------------------------------------
+def _run_ids(root: pathlib.Path, env_id: str) -> list[int]:
+    return sorted(
+        int(p.name.rsplit("_", 1)[1])
+        for p in root.glob(f"{env_id}_*")
+        if p.is_dir() and p.name.rsplit("_", 1)[1].isdigit() and p.name.rsplit("_", 1)[0] == env_id
+    )
+
+
+def next_run_dir(log_folder: str, algo: str, env_id: str) -> pathlib.Path:
+    """rl-zoo's ``LOG/ALGO/ENV_N`` with N one more than the latest (not created here)."""
+    root = pathlib.Path(log_folder) / algo
+    return root / f"{env_id}_{max(_run_ids(root, env_id), default=0) + 1}"
+
+
+def claim_run_dir(log_folder: str, algo: str, env_id: str) -> tuple[pathlib.Path, list[pathlib.Path]]:
+    """Create the next run folder; ``(folder, the parent folders created for it)``.
+
+    :param log_folder: root of the runs
+    :param algo: algorithm name
+    :param env_id: env id
+    """
+    while True:
+        run = next_run_dir(log_folder, algo, env_id)
+        created = [p for p in (run.parent, *run.parent.parents) if not p.exists()]
+        try:
+            # exist_ok=False: two runs started at once must not share a folder; the loser takes the next number.
+            run.mkdir(parents=True, exist_ok=False)
+        except FileExistsError:
+            if run.is_dir():
+                continue
+            raise  # a file where a folder should be: trying the next number would not help
+        return run, created
+
+
+def holds_saved_model(run_dir: pathlib.Path) -> bool:
+    """Whether the run folder holds a model zip (final, best or checkpoint): then a failed run keeps its folder."""
+    return any(p.is_file() for p in run_dir.glob("*.zip"))
+
+
+def _discard_run_dir(run_dir: pathlib.Path, created: Sequence[pathlib.Path]) -> None:
+    shutil.rmtree(run_dir, ignore_errors=True)
+    for folder in created:  # deepest first; only the ones this run created, and only while empty
+        try:
+            folder.rmdir()
+        except OSError:
+            break
+
+
+def model_file_name(env_id: str, load_best: bool = False, load_checkpoint: Optional[int] = None) -> str:
+    """The zip ``enjoy`` loads from a run folder: ``ENV.zip``, ``best_model.zip`` or ``rl_model_N_steps.zip``."""
+    if load_checkpoint is not None:
+        return f"rl_model_{load_checkpoint}_steps.zip"
+    return "best_model.zip" if load_best else f"{env_id}.zip"
+
+
+def find_run_dir(
+    log_folder: str, algo: str, env_id: str, exp_id: int = 0, model_file: Optional[str] = None
+) -> pathlib.Path:
+    """The run folder ``LOG/ALGO/ENV_<exp_id>``, or with ``exp_id`` 0 the latest one holding ``model_file``.
+
+    :param log_folder: root of the runs
+    :param algo: algorithm name
+    :param env_id: env id
+    :param exp_id: run number, 0 for the latest
+    :param model_file: the zip that must be in the run (None: any run folder will do)
+    """
+    root = pathlib.Path(log_folder) / algo
+    ids = _run_ids(root, env_id)
+    if exp_id > 0:
+        run = root / f"{env_id}_{exp_id}"
+        if not run.is_dir():
+            raise FileNotFoundError(
+                f"--exp-id: expected a run folder {run}, found none (runs there: {[f'{env_id}_{i}' for i in ids]})"
+            )
+        if model_file is not None and not (run / model_file).is_file():
+            zips = sorted(p.name for p in run.glob("*.zip"))
+            raise FileNotFoundError(f"--exp-id {exp_id}: expected {run / model_file}, found no such file "
+                                    f"(the run holds {zips or 'no model zip'})")
+        return run
+    for i in reversed(ids):
+        run = root / f"{env_id}_{i}"
+        if model_file is None or (run / model_file).is_file():
+            return run
+    what = f"{root}/{env_id}_N" + (f"/{model_file}" if model_file else "")
+    found = f"run folders without it: {[f'{env_id}_{i}' for i in ids]}" if ids else "no run folder"
+    raise FileNotFoundError(f"--log-folder {log_folder!r}: expected a run {what}, found {found}")
+
+
+def success_table(result: Any) -> str:
+    """Per-task success as a small markdown table."""
+    lines = ["| task | success | mean length |", "|---|---|---|"]
+    for t, s, n in zip(result.task_ids, result.task_success_rates, result.task_mean_lengths):
+        lines.append(f"| {t} | {100 * s:.1f}% | {n:.0f} |")
+    lines.append(f"| **overall** | **{100 * result.overall_success:.1f}%** | |")
+    return "\n".join(lines)
+
+
+def plot_runs(
+    runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: Optional[str] = None
+) -> pathlib.Path:
+    """Success rate vs gradient steps from each run's ``evaluations.npz`` into a PNG."""
+    paths = [pathlib.Path(run) / "evaluations.npz" for run in runs]
+    for path in paths:  # every input is checked before matplotlib is imported or anything is drawn
+        if not path.is_file():
+            raise FileNotFoundError(f"runs: expected {path}, found no file")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for run, path in zip(runs, paths):
+        data = np.load(path, allow_pickle=False)
+        success = 100 * np.asarray(data["successes"], float).mean(axis=1)
+        ax.plot(data["timesteps"], success, marker="o", label=pathlib.Path(run).name)
+    ax.set_xlabel("gradient steps")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title or "success vs gradient steps")
+    fig.tight_layout()
+    output = pathlib.Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        fig.savefig(output, dpi=120)
+    finally:
+        plt.close(fig)
+    return output
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as YAML plain data: ``-params`` may give classes (``nn.ReLU``), which ``safe_dump`` refuses."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return repr(value)
+
+
+
+def _run_config(
+    args: argparse.Namespace,
+    hp: Any,
+    conf: pathlib.Path,
+    preset: str,
+    overrides: dict[str, Any],
+    n_timesteps: int,
+    eval_freq: int,
+    eval_episodes: int,
+    n_eval_envs: int,
+    log_interval: int,
+    source: str,
+    source_path: Optional[str],
+    episodes: Optional[int],
+    cli_eval_env_kwargs: dict[str, Any],
+    eval_env_kwargs: dict[str, Any],
+) -> dict[str, Any]:
+    """What ``config.yml`` records: the YAML entry's keys (``-params`` already merged in) with the values the run
+    used, plus what the command line set; ``set_by_cli`` lists the keys whose value came from a flag.
+
+    :param args: the parsed ``train`` arguments
+    :param hp: the resolved entry
+    :param conf: the YAML file read
+    :param preset: the preset used
+    :param overrides: the ``-params`` values
+    :param n_timesteps: gradient steps of the run
+    :param eval_freq: evaluation period
+    :param eval_episodes: episodes per evaluation task
+    :param n_eval_envs: envs per evaluation task
+    :param log_interval: steps between log lines
+    :param source: the dataset as named
+    :param source_path: the generated file of a built-in dataset, if any
+    :param episodes: episodes of a generated built-in dataset, if set
+    :param cli_eval_env_kwargs: ``--eval-env-kwargs``
+    :param eval_env_kwargs: the evaluation env's arguments (YAML ``env_kwargs`` updated with the flag's)
+    """
+    config: dict[str, Any] = {**_plain(hp.raw), "entry": hp.entry, "conf_file": str(conf), "preset": preset}
+    config.update(
+        n_timesteps=n_timesteps, eval_freq=eval_freq, eval_episodes=eval_episodes, n_eval_envs=n_eval_envs,
+        save_freq=args.save_freq, log_interval=log_interval, seed=args.seed, dataset=str(source),
+    )
+    cli_set = {
+        "n_timesteps": args.n_timesteps, "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
+        "n_eval_envs": args.n_eval_envs, "log_interval": args.log_interval, "dataset": args.dataset,
+        "dataset_fraction": args.dataset_fraction, "dataset_episodes": args.dataset_episodes,
+        "tensorboard_log": args.tensorboard_log, "eval_env_kwargs": args.eval_env_kwargs or None,
+    }
+    set_by_cli = {k for k, v in cli_set.items() if v is not None}
+    set_by_cli |= set(overrides)
+    if args.save_freq != -1:
+        set_by_cli.add("save_freq")
+    if args.seed != 0:
+        set_by_cli.add("seed")
+    if source_path is not None:
+        config["dataset_path"] = source_path
+    if args.dataset_fraction is not None:
+        config["dataset_fraction"] = args.dataset_fraction
+    if episodes is not None:
+        config["dataset_episodes"] = episodes
+    if args.tensorboard_log is not None:
+        config["tensorboard_log"] = args.tensorboard_log
+    if cli_eval_env_kwargs:
+        # env_kwargs stays the YAML's (training and evaluation envs, read back by `enjoy`); these were for evaluation.
+        config["eval_env_kwargs"] = _plain(eval_env_kwargs)
+    config["set_by_cli"] = sorted(set_by_cli)
+    return config
+
+

@@ -1,0 +1,447 @@
+"""``sb3-nfhiql optimize``: an Optuna study of one algorithm on one env, maximising OGBench's success rate.
+
+    sb3-nfhiql optimize --algo nfhiql --env pointmaze-medium-navigate-v0 --preset cpu --n-trials 30 -n 5000
+    # the same study from several machines: one RDB URL (or a journal file on a shared disk) and one name
+    sb3-nfhiql optimize --algo nfhiql --env ... --storage postgresql://user:pw@host/db --study-name nfhiql-maze
+
+Each trial trains the YAML entry (``read_hyperparams``) with the algorithm's search space laid over it
+(:mod:`sb3_nfhiql.tune.spaces`), evaluates with :func:`~sb3_nfhiql.evaluation.evaluate_goal_reaching` every
+``--eval-freq`` steps and reports the success rate to Optuna, whose pruner stops bad trials early. Tuning
+evaluations use env seeds ``seed + 10000 + trial number``, never those of the evaluations a run reports.
+
+The study lives in a journal file, ``LOG/optuna/STUDY/journal.log``, unless ``--storage`` names another: a killed
+search resumes by re-running the same command (a trial the dead process left running on this host is re-queued
+with its parameters). ``best.yml``, ``trials.csv``, ``trials.md``, ``history.png`` and ``importance.png`` are
+written beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import socket
+import sys
+import threading
+import time
+import warnings
+from typing import Any, Optional, Sequence
+
+from sb3_nfhiql.evaluation import GoalEvalCallback
+from sb3_nfhiql.tune.engines import MissingEngineError, is_journal_path, journal_storage, require
+from sb3_nfhiql.tune.spaces import get_space, merge_hyperparams
+
+SAMPLERS = ("tpe", "random")
+PRUNERS = ("median", "none")
+# Offset of the env seeds of tuning evaluations: never one a reported evaluation uses (train: seed .. seed+5000).
+TUNING_SEED_OFFSET = 10_000
+# Errors that fail one trial, not the search: out of memory, a combination of values the model refuses.
+CAUGHT = (RuntimeError, ValueError)
+
+
+class TrialEvalCallback(GoalEvalCallback):
+    """:class:`GoalEvalCallback` that reports every evaluation's success rate to an Optuna trial and stops
+    training when the pruner says so.
+
+    :param trial: the trial
+    :param args: passed to :class:`GoalEvalCallback`
+    :param kwargs: passed to :class:`GoalEvalCallback`
+    """
+
+    def __init__(self, trial: Any, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.trial = trial
+        self.pruned = False
+
+    def evaluate(self) -> bool:
+        keep_going = super().evaluate()
+        assert self.last_result is not None
+        self.trial.report(self.last_result.overall_success, self.num_timesteps)
+        if self.trial.should_prune():
+            self.pruned = True
+            return False
+        return keep_going
+
+
+def _check(name: str, value: Any, ok: bool, expected: str) -> None:
+    if not ok:
+        raise ValueError(f"{name}: expected {expected}, found {value!r}")
+
+
+def load_training_dataset(source: str, dataset_kwargs: dict[str, Any], fraction: Optional[float], seed: int,
+                          verbose: int) -> Any:
+    """The dataset ``sb3-nfhiql train`` loads for an entry: a built-in name is generated on first use.
+
+    :param source: dataset path or name
+    :param dataset_kwargs: the entry's ``dataset_kwargs`` (``generate_episodes`` sizes a generated dataset)
+    :param fraction: share of the episodes to keep (None: all)
+    :param seed: seed of the episode choice
+    :param verbose: 0 silent
+    """
+    from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path, load_dataset
+
+    dataset_kwargs = dict(dataset_kwargs)
+    episodes = dataset_kwargs.pop("generate_episodes", None)
+    if source in BUILTIN_DATASETS:
+        source = str(builtin_dataset_path(source, num_episodes=episodes, n_workers=min(os.cpu_count() or 1, 4),
+                                          verbose=verbose))
+    return load_dataset(source, fraction=fraction, seed=seed, **dataset_kwargs)
+
+
+def _storage(storage: Optional[str], study_dir: pathlib.Path) -> tuple[Any, str]:
+    optuna = require("optuna")
+    if storage is None:
+        path = study_dir / "journal.log"
+        return journal_storage(path), str(path)
+    if is_journal_path(storage):
+        return journal_storage(storage), storage
+    # An RDB URL: heartbeats let any process mark a trial whose process died as failed and retry it once.
+    retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # heartbeats are marked experimental
+        if retry is not None:  # Optuna >= 4.9; failed_trial_callback is deprecated there
+            callback = {"heartbeat_stale_trial_callback": retry(max_retry=1)}
+        else:
+            callback = {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)}
+        rdb = optuna.storages.RDBStorage(storage, heartbeat_interval=60, grace_period=180, **callback)
+    return rdb, storage
+
+
+def _retry_dead_trials(study: Any, worker: str) -> int:
+    """Re-queue the trials left RUNNING by dead processes of this host (a journal has no heartbeat); trials of
+    other hosts may be alive and are left alone."""
+    from optuna.trial import TrialState
+
+    host = worker.rpartition(":")[0]
+    retried = 0
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        other_host, _, pid = str(t.user_attrs.get("worker", "")).rpartition(":")
+        if other_host != host or not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue  # still running
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue  # alive, another user's
+        study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
+        study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
+        retried += 1
+    return retried
+
+
+def _env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Optional[int]]:
+    import numpy as np
+
+    from sb3_nfhiql.envs import make_goal_env
+
+    env = make_goal_env(env_id, **env_kwargs)
+    try:
+        obs = env.observation_space
+        return {"observation": int(np.prod(obs["observation"].shape)), "goal": int(np.prod(obs["desired_goal"].shape)),
+                "action": int(np.prod(env.action_space.shape))}
+    finally:
+        env.close()
+
+
+def _make_sampler(name: str, seed: int) -> Any:
+    optuna = require("optuna")
+    if name == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # multivariate TPE is marked experimental
+        return optuna.samplers.TPESampler(n_startup_trials=10, seed=seed, multivariate=True)
+
+
+def _make_pruner(name: str, n_timesteps: int) -> Any:
+    optuna = require("optuna")
+    if name == "none":
+        return optuna.pruners.NopPruner()
+    # Steps are gradient steps: no trial is stopped in its first third, nor before 5 trials have finished.
+    return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=n_timesteps // 3)
+
+
+def optimize(
+    algo: str,
+    env_id: str,
+    dataset: Optional[str] = None,
+    n_trials: int = 20,
+    n_timesteps: Optional[int] = None,
+    eval_freq: Optional[int] = None,
+    eval_episodes: Optional[int] = None,
+    storage: Optional[str] = None,
+    study_name: Optional[str] = None,
+    sampler: str = "tpe",
+    pruner: str = "median",
+    n_jobs: int = 1,
+    log_folder: str = "logs",
+    conf_file: Optional[str] = None,
+    preset: Optional[str] = None,
+    seed: int = 0,
+    threads: Optional[int] = None,
+    *,
+    max_total_trials: Optional[int] = None,
+    dataset_fraction: Optional[float] = None,
+    overrides: Optional[dict[str, Any]] = None,
+    device: str = "auto",
+    n_eval_envs: Optional[int] = None,
+    eval_env_kwargs: Optional[dict[str, Any]] = None,
+    verbose: int = 1,
+) -> Any:
+    """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``.
+
+    :param algo: algorithm name (one of :data:`sb3_nfhiql.tune.spaces.SAMPLERS`)
+    :param env_id: goal env id, also the YAML key and, by default, the dataset name
+    :param dataset: dataset path or name (default: the entry's ``dataset``, else the env's built-in dataset)
+    :param n_trials: trials this process runs (each process attached to a shared study runs its own)
+    :param n_timesteps: gradient steps per trial (default: the entry's ``n_timesteps``)
+    :param eval_freq: evaluate and report every this many steps (default a quarter of the run; <= 0: only at the end)
+    :param eval_episodes: episodes per task at each evaluation (default: the entry's ``eval_episodes``, else 10)
+    :param storage: RDB URL (``sqlite:///...``, ``postgresql://...``) or journal file (``*.log``) shared by the
+        processes of one study (default: ``LOG/optuna/STUDY/journal.log``)
+    :param study_name: the study (default ``ALGO-ENV``, plus ``@PRESET`` for a preset)
+    :param sampler: ``"tpe"`` or ``"random"``
+    :param pruner: ``"median"`` or ``"none"``
+    :param n_jobs: trials run at once by this process (threads; -1: one per core)
+    :param log_folder: root of the logs; the study folder is ``LOG/optuna/STUDY``
+    :param conf_file: YAML hyperparameters (default ``zoo_configs/ALGO.yml``)
+    :param preset: entry ``ENV@PRESET`` (None or ``"reference"``: the ``ENV`` entry)
+    :param seed: seed of the models, the dataset choice and the sampler (plus the trials already in the study, so
+        that a resumed search does not repeat the first one's draws)
+    :param threads: torch CPU threads (default: torch's choice, or cores / ``n_jobs`` for parallel trials)
+    :param max_total_trials: stop once the study holds this many finished (complete or pruned) trials, counting
+        those of every process (then ``n_trials`` is ignored)
+    :param dataset_fraction: share of the episodes to train on
+    :param overrides: ``-params`` values applied to the entry before the search space
+    :param device: torch device
+    :param n_eval_envs: envs per evaluation task (default: one per episode, up to 10)
+    :param eval_env_kwargs: passed to the evaluation env, over the entry's ``env_kwargs``
+    :param verbose: 0 silent, 1 one line per finished trial
+    """
+    from sb3_nfhiql.algos import get_algo
+    from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
+
+    space = get_space(algo)
+    algo_cls = get_algo(algo)
+    _check("n_trials", n_trials, isinstance(n_trials, int) and n_trials >= 1, "an integer >= 1")
+    _check("n_jobs", n_jobs, isinstance(n_jobs, int) and (n_jobs >= 1 or n_jobs == -1), "an integer >= 1 or -1")
+    _check("sampler", sampler, sampler in SAMPLERS, f"one of {SAMPLERS}")
+    _check("pruner", pruner, pruner in PRUNERS, f"one of {PRUNERS}")
+    _check("max_total_trials", max_total_trials, max_total_trials is None or max_total_trials >= 1, "None or >= 1")
+    optuna = require("optuna", "sb3-nfhiql optimize")
+    if threads is None and n_jobs != 1:
+        # Parallel trials share torch's one thread pool: more threads than cores in all makes every step crawl
+        # (an NF-HIQL step at the @cpu sizes: 48 ms with 1 thread, 960 ms with 2 beside other work on 2 cores).
+        cores = os.cpu_count() or 1
+        threads = max(1, cores // (cores if n_jobs == -1 else n_jobs))
+    if threads is not None:
+        import torch as th
+
+        _check("threads", threads, threads >= 1, "an integer >= 1")
+        th.set_num_threads(threads)
+
+    preset = preset or "reference"
+    conf = pathlib.Path(conf_file) if conf_file else default_config_path(algo)
+    hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
+    n_timesteps = int(n_timesteps if n_timesteps is not None else hp.n_timesteps)
+    _check("n_timesteps", n_timesteps, n_timesteps >= 1, "an integer >= 1")
+    eval_freq = eval_freq if eval_freq is not None else max(n_timesteps // 4, 1)
+    eval_episodes = eval_episodes if eval_episodes is not None else int(hp.raw.get("eval_episodes", 10))
+    _check("eval_episodes", eval_episodes, eval_episodes >= 1, "an integer >= 1")
+    env_kwargs = {**hp.env_kwargs, **(eval_env_kwargs or {})}
+    env_widths = _env_widths(env_id, env_kwargs)  # a wrong env id fails now, not after the dataset is generated
+
+    study_name = study_name or f"{algo}-{env_id}" + ("" if preset == "reference" else f"@{preset}")
+    study_dir = pathlib.Path(log_folder) / "optuna" / study_name.replace("/", "_")
+    study_dir.mkdir(parents=True, exist_ok=True)
+    storage_obj, storage_text = _storage(storage, study_dir)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # one line per trial of ours instead
+    study = optuna.create_study(storage=storage_obj, study_name=study_name, direction="maximize",
+                                pruner=_make_pruner(pruner, n_timesteps), load_if_exists=True)
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    retried = _retry_dead_trials(study, worker) if storage is None or is_journal_path(storage) else 0
+    existing = len(study.trials)
+    sampler_seed = seed + existing
+    if storage is not None:  # processes joining a shared study at once would otherwise draw the same trials
+        sampler_seed += os.getpid()
+    study.sampler = _make_sampler(sampler, sampler_seed)
+    # What the outputs need, stored in the study so that any process attached to it can write them.
+    for key, value in {"command": " ".join(sys.argv), "algo": algo, "env_id": env_id, "entry": hp.entry,
+                       "base_entry": json.dumps(hp.raw, default=str), "n_timesteps": n_timesteps,
+                       "eval_episodes": eval_episodes}.items():
+        if key not in study.user_attrs:
+            study.set_user_attr(key, value)
+    if verbose:
+        print(f"Study {study_name!r} in {storage_text}: {existing} trials so far"
+              + (f", {retried} re-queued from dead processes" if retried else "") + f" (entry {hp.entry!r} of {conf})")
+
+    source = dataset or hp.dataset or env_id
+    algo_kwargs = dict(hp.algo_kwargs)
+    dataset_kwargs = dict(algo_kwargs.pop("dataset_kwargs", None) or {})
+    data = load_training_dataset(source, dataset_kwargs, dataset_fraction, seed, verbose)  # once, for every trial
+    found = {"observation": data.obs_dim, "goal": data.goal_dim, "action": data.action_dim}
+    wrong = [f"{k} width {found[k]} (the env's: {w})" for k, w in env_widths.items() if w is not None and found[k] != w]
+    if wrong:  # every trial would train, then fail at its first evaluation
+        raise ValueError(f"dataset {source!r}: expected the widths of the env {env_id!r}, found {'; '.join(wrong)}")
+    if verbose:
+        print(f"Dataset: {data!r}")
+    n_eval_envs = n_eval_envs or min(eval_episodes, 10)
+    log_interval = max(min(n_timesteps // 20, 5000), 1)
+
+    def objective(trial: Any) -> float:
+        from sb3_nfhiql.common.utils import NonFiniteError
+
+        eval_seed = seed + TUNING_SEED_OFFSET + trial.number
+        trial.set_user_attr("worker", worker)
+        trial.set_user_attr("eval_seed", eval_seed)
+        kwargs = merge_hyperparams(algo_kwargs, space(trial))
+        callback = TrialEvalCallback(
+            trial, env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=eval_seed,
+            env_kwargs=env_kwargs, verbose=0,
+        )
+        try:
+            model = algo_cls(hp.policy, env=None, dataset=data, seed=seed, device=device, verbose=0, **kwargs)
+            model.learn(n_timesteps, callback=callback, log_interval=log_interval)
+        except NonFiniteError as exc:  # these hyperparameters diverge: a bad result, not a broken search
+            trial.set_user_attr("error", str(exc))
+            raise optuna.TrialPruned(str(exc)) from exc
+        except CAUGHT as exc:  # the trial fails (study.optimize catches it); its table row says why
+            trial.set_user_attr("error", f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000])
+            raise
+        if callback.pruned:
+            raise optuna.TrialPruned(f"pruned at step {model.num_timesteps}")
+        if not callback.evaluations_timesteps or callback.evaluations_timesteps[-1] != model.num_timesteps:
+            callback.evaluate()  # the objective is the final model's success
+        assert callback.last_result is not None
+        return callback.last_result.overall_success
+
+    lock, finished = threading.Lock(), [0]
+    total = max_total_trials if max_total_trials is not None else n_trials
+
+    def progress(study: Any, trial: Any) -> None:
+        if not verbose:
+            return
+        with lock:
+            finished[0] += 1
+            count = finished[0]
+        best = _best_text(study)
+        value = "" if trial.value is None else f" success {trial.value:.3f}"
+        seconds = (trial.datetime_complete - trial.datetime_start).total_seconds() if trial.datetime_complete else 0.0
+        params = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in trial.params.items())
+        error = trial.user_attrs.get("error")
+        print(f"[trial {trial.number}; {count}/{total}] {trial.state.name}{value} in {seconds:.0f} s | {best} | "
+              f"{params}" + (f" | {str(error).splitlines()[0][:200]}" if error else ""), flush=True)
+
+    callbacks: list[Any] = [progress]
+    run_trials: Optional[int] = n_trials
+    if max_total_trials is not None:
+        from optuna.study import MaxTrialsCallback
+        from optuna.trial import TrialState
+
+        states = (TrialState.COMPLETE, TrialState.PRUNED)
+        if len(study.get_trials(deepcopy=False, states=states)) >= max_total_trials:
+            run_trials = 0
+        else:
+            callbacks.append(MaxTrialsCallback(max_total_trials, states=states))
+            run_trials = None
+    started = time.time()
+    try:
+        if run_trials != 0:
+            study.optimize(objective, n_trials=run_trials, n_jobs=n_jobs, callbacks=callbacks, gc_after_trial=True,
+                           catch=CAUGHT)
+    finally:
+        from sb3_nfhiql.tune.report import write_study_outputs
+
+        lines = write_study_outputs(study, study_dir)
+        if verbose:
+            print(f"{finished[0]} trials in {time.time() - started:.0f} s; {_best_text(study)}")
+            print("\n".join(lines))
+    return study
+
+
+def _best_text(study: Any) -> str:
+    from sb3_nfhiql.tune.report import best_trial
+
+    best = best_trial(study)
+    return "no completed trial yet" if best is None else f"best {best.value:.3f} (trial {best.number})"
+
+
+# ---- command line ------------------------------------------------------------------------------------------
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``optimize`` subcommand to ``sb3-nfhiql``'s subparsers (flags shared with ``train`` keep their
+    meaning).
+
+    :param subparsers: what ``ArgumentParser.add_subparsers`` returned
+    :return: the subcommand's parser
+    """
+    from sb3_nfhiql.algos import ALGO_PATHS
+    from sb3_nfhiql.tune.flags import DEFAULT_ENV, add_eval_flags, add_yaml_flags
+
+    p = subparsers.add_parser("optimize", help="search hyperparameters with Optuna (objective: the success rate)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", default="nfhiql", help=f"algorithm name, one of {', '.join(ALGO_PATHS)}")
+    p.add_argument("--env", default=None, help=f"env / dataset id (default {DEFAULT_ENV}, with --preset cpu)")
+    add_yaml_flags(p)
+    p.add_argument("--dataset", default=None, help="dataset path or built-in name (default: the YAML entry's "
+                   "dataset, else the env's built-in)")
+    p.add_argument("--dataset-fraction", type=float, default=None, help="keep this share of the episodes")
+    p.add_argument("--n-trials", type=int, default=20, help="trials run by this process")
+    p.add_argument("--max-total-trials", type=int, default=None,
+                   help="stop once the study holds this many finished trials, from every process "
+                   "(overrides --n-trials)")
+    p.add_argument("-n", "--n-timesteps", type=int, default=None, help="gradient steps per trial (default: the YAML's)")
+    p.add_argument("--eval-freq", type=int, default=None,
+                   help="evaluate and report every N steps (default: a quarter of the trial; <= 0: at the end only)")
+    p.add_argument("--storage", default=None, help="RDB URL (sqlite:///..., postgresql://...) or journal file (*.log) "
+                   "of a shared study (default: LOG/optuna/STUDY/journal.log)")
+    p.add_argument("--study-name", default=None, help="study name (default ALGO-ENV[@PRESET])")
+    p.add_argument("--sampler", default="tpe", choices=SAMPLERS, help="Optuna sampler")
+    p.add_argument("--pruner", default="median", choices=PRUNERS, help="Optuna pruner")
+    p.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process (threads)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    add_eval_flags(p)
+    return p
+
+
+def run(args: argparse.Namespace) -> Any:
+    """``sb3-nfhiql optimize``: :func:`optimize` from parsed flags; a missing Optuna is one line on stderr.
+
+    :param args: the parsed flags
+    """
+    from sb3_nfhiql.hyperparams import parse_overrides
+    from sb3_nfhiql.tune.flags import DEFAULT_ENV
+
+    preset = args.preset if args.preset is not None else ("cpu" if args.env is None else "reference")
+    try:
+        return optimize(
+            args.algo, args.env or DEFAULT_ENV, dataset=args.dataset, n_trials=args.n_trials,
+            n_timesteps=args.n_timesteps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+            storage=args.storage, study_name=args.study_name, sampler=args.sampler, pruner=args.pruner,
+            n_jobs=args.n_jobs, log_folder=args.log_folder, conf_file=args.conf_file, preset=preset, seed=args.seed,
+            threads=args.threads, max_total_trials=args.max_total_trials, dataset_fraction=args.dataset_fraction,
+            overrides=parse_overrides(args.hyperparams), device=args.device or "auto", n_eval_envs=args.n_eval_envs,
+            eval_env_kwargs=parse_overrides(args.eval_env_kwargs), verbose=args.verbose,
+        )
+    except MissingEngineError as exc:
+        raise SystemExit(f"sb3-nfhiql optimize: {exc}") from None
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``python -m sb3_nfhiql.tune.optimize FLAGS``: the subcommand on its own.
+
+    :param argv: the flags (default ``sys.argv[1:]``)
+    """
+    from sb3_nfhiql.tune.flags import run_standalone
+
+    prog = "python -m sb3_nfhiql.tune.optimize"
+    parser = argparse.ArgumentParser(prog=prog)
+    add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["optimize", *(sys.argv[1:] if argv is None else argv)])
+    return run_standalone(lambda: run(args), prog, getattr(args, "debug", False))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
