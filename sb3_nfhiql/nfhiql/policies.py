@@ -64,7 +64,8 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     ) -> None:
         if subgoal_space not in SUBGOAL_SPACES:
             raise ValueError(f"subgoal_space: expected one of {SUBGOAL_SPACES}, found {subgoal_space!r}")
-        for name, head in (("actor_head", actor_head), ("high_actor_head", high_actor_head), ("low_actor_head", low_actor_head)):
+        heads = (("actor_head", actor_head), ("high_actor_head", high_actor_head), ("low_actor_head", low_actor_head))
+        for name, head in heads:
             if head not in ACTOR_HEADS and not (head is None and name != "actor_head"):
                 raise ValueError(f"{name}: expected one of {ACTOR_HEADS}, found {head!r}")
         if not (isinstance(subgoal_update_interval, (int, np.integer)) and subgoal_update_interval >= 1):
