@@ -22,6 +22,7 @@ from typing import Any, NoReturn, Optional, Sequence
 import yaml
 
 from sb3_nfhiql.cli_checks import (  # noqa: F401 - the command line's public names stay importable from here
+    add_debug,
     MissingExtraError,
     error_line,
     debug_requested,
@@ -80,13 +81,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{PROG}: error: {message} (see: {self.prog} --help)\n")
 
 
-def _add_debug(p: argparse.ArgumentParser, default: Any) -> None:
-    # On the main parser and on every subcommand, so that it may come before or after the command; SUPPRESS on the
-    # subcommands keeps them from overwriting a --debug given before the command.
-    p.add_argument("--debug", action="store_true", default=default,
-                   help=f"show the full traceback of an input error (or set {DEBUG_ENV_VAR}=1)")
-
-
 def _add_common(p: argparse.ArgumentParser, default_episodes: str) -> None:
     from sb3_nfhiql.algos import ALGO_PATHS
 
@@ -102,7 +96,7 @@ def _add_common(p: argparse.ArgumentParser, default_episodes: str) -> None:
     p.add_argument("--eval-env-kwargs", type=str, nargs="*", default=None, help="key:value passed to the eval env")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("-v", "--verbose", type=int, default=1, help="0: quiet, 1: log lines and progress")
-    _add_debug(p, argparse.SUPPRESS)
+    add_debug(p, argparse.SUPPRESS)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -110,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sb3_nfhiql.datasets import BUILTIN_DATASETS
 
     parser = _Parser(prog=PROG, description=__doc__, formatter_class=_MainHelpFormatter)
-    _add_debug(parser, False)
+    add_debug(parser, False)
     sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot,optimize,sweep}")
 
     train = sub.add_parser("train", help="train an agent from an offline dataset", formatter_class=_HelpFormatter,
@@ -163,14 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--n-workers", type=int, default=1, help="processes generating episodes")
     gen.add_argument("--cache-dir", default=None,
                      help="cache folder (default: $SB3_NFHIQL_DATA_DIR, else ~/.cache/sb3_nfhiql/datasets)")
-    _add_debug(gen, argparse.SUPPRESS)
+    add_debug(gen, argparse.SUPPRESS)
 
     plot = sub.add_parser("plot", help="plot success vs gradient steps of one or several runs",
                           formatter_class=_HelpFormatter)
     plot.add_argument("runs", nargs="+", help="run folders (holding evaluations.npz)")
     plot.add_argument("-o", "--output", default="learning_curve.png", help="image file to write")
     plot.add_argument("--title", default=None, help="plot title")
-    _add_debug(plot, argparse.SUPPRESS)
+    add_debug(plot, argparse.SUPPRESS)
 
     from sb3_nfhiql.tune import optimize as tune_optimize
     from sb3_nfhiql.tune import sweep as tune_sweep

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import pathlib
 import sys
@@ -38,6 +39,18 @@ _T = TypeVar("_T")
 
 
 # ---- one-line errors ---------------------------------------------------------------------------------------
+def add_debug(p: argparse.ArgumentParser, default: Any = argparse.SUPPRESS) -> None:
+    """``--debug`` on a parser. It goes on the main parser (``default=False``) and on every subcommand, so that it
+    may come before or after the command; SUPPRESS on the subcommands keeps them from overwriting a ``--debug``
+    given before the command.
+
+    :param p: the parser
+    :param default: False on the main parser, SUPPRESS on subcommands
+    """
+    p.add_argument("--debug", action="store_true", default=default,
+                   help=f"show the full traceback of an input error (or set {DEBUG_ENV_VAR}=1)")
+
+
 def error_line(exc: BaseException) -> str:
     """The message of ``exc`` on one line (a KeyError's message without the quotes ``str`` adds).
 

@@ -177,10 +177,13 @@ def small_algo_model(algo: type, dataset: Optional[GoalDataset], actor_head: Opt
 
 
 def perturbed(model: Any, scale: float = 0.1, seed: int = 0) -> Any:
-    """Trained-looking weights: the flows' zero-initialised last layers would hide errors (every action 0)."""
+    """Trained-looking weights: the flows' zero-initialised last layers would hide errors (every action 0).
+
+    :param model: an algorithm (its policy is perturbed) or any module
+    """
     g = th.Generator().manual_seed(seed)
     with th.no_grad():
-        for p in model.policy.parameters():
+        for p in getattr(model, "policy", model).parameters():
             p.add_(scale * th.randn(p.shape, generator=g))
     return model
 

@@ -166,7 +166,6 @@ def test_headers_describe_the_anchor_layout() -> None:
         text = path.read_text()
         header = text[: text.index("\ndefault:")]
         assert "<<: *default" in header and "safe_load" in header, path.name
-        assert "SPEC" not in text, path.name
 
 
 def _write(tmp_path: pathlib.Path, data: Any) -> pathlib.Path:

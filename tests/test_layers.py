@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import ast
 import pathlib
+import re
 
 import pytest
 
-PACKAGE = pathlib.Path(__file__).resolve().parent.parent / "sb3_nfhiql"
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "sb3_nfhiql"
 
 # First component below sb3_nfhiql -> layer (docs/DESIGN.md, "Layers").
 LAYERS = {
@@ -72,3 +74,21 @@ def test_names_are_resolved_through_installed_sources() -> None:
     from sb3_nfhiql.datasets import load_dataset
 
     assert sources._resolver("dataset_loader") is load_dataset
+
+
+# The design notes the project started from live outside the repository; everything a reader needs of them is in
+# docs/DESIGN.md, so no file may point at them (this test names them, and is left out).
+OUTSIDE_REFERENCE = re.compile(r"\.\./shared|\bSPEC\b")
+SOURCES = ("sb3_nfhiql", "tests", "benchmarks", "zoo_configs", "docs")
+
+
+def test_the_repository_stands_on_its_own() -> None:
+    files = [ROOT / name for name in ("README.md", "CONTRIBUTING.md", "CHANGELOG.md", "pyproject.toml")]
+    for folder in SOURCES:
+        files += [p for p in (ROOT / folder).rglob("*") if p.suffix in (".py", ".md", ".yml", ".toml")]
+    me = pathlib.Path(__file__).resolve()
+    for path in files:
+        if path.resolve() == me or "results" in path.relative_to(ROOT).parts:
+            continue
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            assert not OUTSIDE_REFERENCE.search(line), f"{path.relative_to(ROOT)}:{number} cites {line.strip()!r}"

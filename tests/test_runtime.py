@@ -15,6 +15,8 @@ import pytest
 import torch as th
 from torch import nn
 
+from conftest import goal_obs, perturbed
+
 from sb3_nfhiql import GCBC, NFHIQL
 from sb3_nfhiql.common.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
 from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
@@ -29,15 +31,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = dict(n_couplings=2, hidden=(16,))
 
 
-def perturbed(module: nn.Module, seed: int = 0, scale: float = 0.3) -> nn.Module:
-    """Trained-looking weights: zero-initialised last layers would make every coupling the identity."""
-    g = th.Generator().manual_seed(seed)
-    with th.no_grad():
-        for p in module.parameters():
-            p.add_(scale * th.randn(p.shape, generator=g))
-    return module
-
-
 def rand(*shape: int, seed: int = 1) -> np.ndarray:
     return np.random.default_rng(seed).standard_normal(shape).astype(np.float32)
 
@@ -48,10 +41,6 @@ def exported(module: Any, copy: bool = True) -> tuple[Any, dict[str, np.ndarray]
     assert spec is not None
     json.dumps(spec)  # JSON-able
     return spec, arrays
-
-
-def goal_obs(dataset: Any, rows: Any, goal_rows: Any) -> dict[str, np.ndarray]:
-    return {"observation": dataset.observations[rows], "desired_goal": dataset.achieved_goals[goal_rows]}
 
 
 # ---- 1. every layer: the runtime op on its exported spec is its torch forward -------------------------------
@@ -93,7 +82,7 @@ def test_tanh_squash() -> None:
 
 
 def test_gaussian_head() -> None:
-    head = perturbed(DiagGaussianHead(3, 6, hidden=(16, 16), layer_norm=True))
+    head = perturbed(DiagGaussianHead(3, 6, hidden=(16, 16), layer_norm=True), scale=0.3)
     spec, arrays = exported(head)
     assert spec["strategy"] == "zero"
     context = rand(5, 6)
@@ -150,7 +139,7 @@ def test_mode_strategy_seeks_the_density_peak() -> None:
 
 @pytest.mark.parametrize("layer_norm, out_dim", [(False, 3), (True, 3), (True, None)])
 def test_mlp(layer_norm, out_dim) -> None:
-    seq = perturbed(mlp(5, (16, 8), out_dim, layer_norm=layer_norm))
+    seq = perturbed(mlp(5, (16, 8), out_dim, layer_norm=layer_norm), scale=0.3)
     spec, arrays = exported(seq)
     x = rand(7, 5)
     np.testing.assert_allclose(SpecRunner(arrays).run_layers(spec, x), seq(th.as_tensor(x)).detach().numpy(), atol=ATOL)
@@ -285,7 +274,7 @@ def _torch_action(policy: Any, obs: dict[str, np.ndarray]) -> np.ndarray:
 ])
 def test_a_subclass_that_changes_a_context_predicts_with_torch(algo, policy_class, kwargs, small_point_dataset) -> None:
     model = algo(policy_class, dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=kwargs)
-    perturbed(model.policy)
+    perturbed(model, scale=0.3)
     missing: list[str] = []
     assert model.policy.numpy_spec(missing=missing) is None
     assert "context" in missing[0] and policy_class.__name__ in missing[0]
@@ -342,7 +331,8 @@ def test_engine_runs_the_policys_own_spec_on_views(small_point_dataset) -> None:
 def test_spec_without_contexts_reads_as_format_2(small_point_dataset, tmp_path) -> None:
     """A format-2 file (no contexts, no strategies) runs the contexts the package's policies had then."""
     kwargs = dict(value_hidden=(16,), high_actor_kwargs=TINY, low_actor_kwargs=TINY)
-    model = perturbed(NFHIQL(dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=kwargs).policy)
+    policy = NFHIQL(dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=kwargs).policy
+    model = perturbed(policy, scale=0.3)
     path = export_numpy(model, tmp_path / "v3.npz")
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}

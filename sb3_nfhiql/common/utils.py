@@ -129,9 +129,10 @@ def written_by(zf: zipfile.ZipFile) -> str:
     version = _data(zf).get("package_version")
     if isinstance(version, str):
         return f"written by sb3-nfhiql {version}"
-    return "written by sb3-nfhiql 0.1.0 or earlier, or by another library" if not foreign_library(zf) else (
-        f"written by another library: {foreign_library(zf)}"
-    )
+    foreign = foreign_library(zf)
+    if foreign:
+        return f"written by another library: {foreign}"
+    return "written by sb3-nfhiql 0.1.0 or earlier, or by another library"
 
 
 def foreign_library(zf: zipfile.ZipFile) -> Optional[str]:

@@ -304,7 +304,6 @@ __all__ = [
     "GoalEnvFactory",
     "OGBenchGoalEnv",
     "RoboticsMazeGoalEnv",
-    "TaskSchedule",
     "dataset_name_to_env_id",
     "goal_env_time_limit",
     "is_ogbench_id",
@@ -313,5 +312,4 @@ __all__ = [
     "make_goal_vec_env",
     "register_goal_envs",
     "registered_goal_env_ids",
-    "robotics_maze_tasks",
 ]

@@ -3,20 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from typing import Any, Callable
+from typing import Any, Callable, Optional, Sequence
 
-DEFAULT_ENV = "pointmaze-medium-navigate-v0"  # sb3_nfhiql.cli.DEFAULT_ENV, the main job's env
-
-
-def add_debug(p: argparse.ArgumentParser) -> None:
-    """``--debug`` after the subcommand; SUPPRESS so that it does not overwrite one given before it (cli.py's rule).
-
-    :param p: a subcommand's parser
-    """
-    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                   help="show the full traceback of an input error (or set SB3_NFHIQL_DEBUG=1)")
+from sb3_nfhiql.cli_checks import DEFAULT_ENV, add_debug  # noqa: F401 - the same flag and default as `train`
 
 
 def add_yaml_flags(p: argparse.ArgumentParser) -> None:
@@ -49,19 +39,39 @@ def add_eval_flags(p: argparse.ArgumentParser) -> None:
 
 
 def run_standalone(fn: Callable[[], Any], prog: str, debug: bool) -> int:
-    """Run a subcommand outside ``sb3-nfhiql`` (``python -m sb3_nfhiql.tune.optimize``) with the CLI's error rule:
-    an input error is one line on stderr and exit status 2, unless ``--debug`` or ``SB3_NFHIQL_DEBUG`` is set.
+    """Run a subcommand outside ``sb3-nfhiql`` (``python -m sb3_nfhiql.tune.optimize``) with the CLI's error rule
+    (:func:`sb3_nfhiql.cli_checks.run_reporting_errors`): an input error is one line on stderr and exit status 2,
+    unless ``--debug`` or ``SB3_NFHIQL_DEBUG`` is set.
 
     :param fn: the command
     :param prog: program name for the message
     :param debug: re-raise instead
     """
-    try:
+    from sb3_nfhiql.cli_checks import debug_requested, run_reporting_errors
+
+    def command() -> int:
         fn()
-    except (ValueError, TypeError, KeyError, FileNotFoundError) as exc:
-        if debug or os.environ.get("SB3_NFHIQL_DEBUG", "").strip() not in ("", "0"):
-            raise
-        message = " ".join(str(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc).split())
-        print(f"{prog}: error: {message}", file=sys.stderr)
-        return 2
-    return 0
+        return 0
+
+    return run_reporting_errors(command, prog, debug_requested(debug))
+
+
+def standalone_main(
+    command: str,
+    add_parser: Callable[[Any], Any],
+    run: Callable[[argparse.Namespace], Any],
+    argv: Optional[Sequence[str]],
+) -> int:
+    """``python -m sb3_nfhiql.tune.COMMAND FLAGS``: one subcommand on its own, parsed and run as ``sb3-nfhiql``
+    would.
+
+    :param command: ``"optimize"`` or ``"sweep"``
+    :param add_parser: the module's ``add_parser``
+    :param run: the module's ``run``
+    :param argv: the flags (default ``sys.argv[1:]``)
+    """
+    prog = f"python -m sb3_nfhiql.tune.{command}"
+    parser = argparse.ArgumentParser(prog=prog)
+    add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args([command, *(sys.argv[1:] if argv is None else argv)])
+    return run_standalone(lambda: run(args), prog, getattr(args, "debug", False))

@@ -400,13 +400,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     :param argv: the flags (default ``sys.argv[1:]``)
     """
-    from sb3_nfhiql.tune.flags import run_standalone
+    from sb3_nfhiql.tune.flags import standalone_main
 
-    prog = "python -m sb3_nfhiql.tune.sweep"
-    parser = argparse.ArgumentParser(prog=prog)
-    add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    return run_standalone(lambda: run(args), prog, getattr(args, "debug", False))
+    return standalone_main("sweep", add_parser, run, argv)
 
 
 if __name__ == "__main__":
