@@ -401,11 +401,16 @@ def test_manipulation_rules_use_ogbench_tolerances() -> None:
 
 
 def test_goal_vector_matches_simulator_targets() -> None:
-    """The slices the rules read hold what OGBench's success reads, to under 2e-4 m (goal_rewards' claim)."""
+    """The slices the rules read hold what OGBench's success reads, to under 2e-4 m (goal_rewards' claim).
+
+    The window alone gets 1e-2 m: OGBench takes the goal after two random-action steps, which can let the arm brush
+    it (up to 4.5e-3 m over 500 resets). The action space is seeded so that a run does not depend on test order.
+    """
     for env_id in ("cube-double-play-v0", "scene-play-v0", "puzzle-3x3-play-v0"):
         env = _cached_env(env_id)
         u = env.unwrapped
         for task in range(1, 6):
+            u.action_space.seed(task)
             obs, _ = env.reset(seed=task, options=dict(task_id=task))
             rule, goal, ob = env.success_rule, obs["desired_goal"].astype(np.float64), obs["observation"]
             for i in range(getattr(u, "_num_cubes", 0)):
@@ -420,7 +425,7 @@ def test_goal_vector_matches_simulator_targets() -> None:
                 assert [int(np.argmax(ob[p.start : p.stop])) for p in buttons] == list(u._cur_button_states)
             if env_id == "scene-play-v0":
                 assert abs(goal[36] / 18 - u._target_drawer_pos) < 2e-4
-                assert abs(goal[38] / 15 - u._target_window_pos) < 2e-4
+                assert abs(goal[38] / 15 - u._target_window_pos) < 1e-2
     for env_id in ("antsoccer-arena-navigate-v0", "humanoidmaze-medium-navigate-v0"):
         env = _cached_env(env_id)
         obs, _ = env.reset(seed=0)

@@ -1,28 +1,50 @@
 """Train NF-HIQL / HIQL on pointmaze-medium-navigate-v0 with the @cpu entries, checkpoints every 5k steps.
 
-Resumable: a run whose final zip exists is skipped.
+Resumable: a run whose final zip exists is skipped. ``--set`` changes one constructor argument of the preset and
+``--policy`` one policy keyword (replacing that key of the preset's ``policy_kwargs``); each value is a
+Python literal, and the run's folder name records every change, so variants of one seed never share a folder.
 
     python benchmarks/experiments/train_cpu_preset.py ALGO SEED [STEPS=20000] [OUT=logs/experiments]
+        [--set KEY=VALUE ...] [--policy KEY=VALUE ...]
+    e.g. ... nfhiql 0 20000 logs/ablation --policy low_actor_head='"gaussian"' \
+             --policy 'low_actor_kwargs=dict(hidden=(256, 256, 256))'
 """
-import pathlib, sys, time
+import argparse, pathlib, re, sys, time
 import torch as th
 from stable_baselines3.common.callbacks import CheckpointCallback
 from sb3_nfhiql.algos import get_algo
 from sb3_nfhiql.datasets import load_dataset, builtin_dataset_path
-from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
+from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
 
 th.set_num_threads(1)
 env = "pointmaze-medium-navigate-v0"
-steps = int(sys.argv[3]) if len(sys.argv) > 3 else 20000
-algo, seed = sys.argv[1], int(sys.argv[2])
-out = pathlib.Path(sys.argv[4] if len(sys.argv) > 4 else "logs/experiments") / f"{algo}_s{seed}"
-if (out / f"model_{steps}.zip").exists():
+parser = argparse.ArgumentParser()
+parser.add_argument("algo"), parser.add_argument("seed", type=int)
+parser.add_argument("steps", type=int, nargs="?", default=20000)
+parser.add_argument("out", nargs="?", default="logs/experiments")
+parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+parser.add_argument("--policy", action="append", default=[], metavar="KEY=VALUE")
+args = parser.parse_args()
+
+
+def pairs(items: list) -> dict:
+    return {k: safe_literal_eval(v, k) for k, v in (item.split("=", 1) for item in items)}
+
+
+changes, policy_changes = pairs(args.set), pairs(args.policy)
+tag = "".join(f"_{k}={v}" for k, v in {**changes, **policy_changes}.items())
+tag = re.sub(r"[^A-Za-z0-9_.=,-]", "", tag.replace("actor_", "").replace("kwargs", "kw"))
+out = pathlib.Path(args.out) / f"{args.algo}_s{args.seed}{tag}"
+if (out / f"model_{args.steps}.zip").exists():
     sys.exit(0)
-cls = get_algo(algo)
-hp = read_hyperparams(default_config_path(algo), env, cls, "cpu")
-ds = load_dataset(builtin_dataset_path(env), seed=seed)
-model = cls(hp.policy, dataset=ds, seed=seed, device="cpu", verbose=0, **hp.algo_kwargs)
+cls = get_algo(args.algo)
+hp = read_hyperparams(default_config_path(args.algo), env, cls, "cpu")
+kwargs = {**hp.algo_kwargs, **changes}
+kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), **policy_changes}
+print(out.name, kwargs, flush=True)
+ds = load_dataset(builtin_dataset_path(env), seed=args.seed)
+model = cls(hp.policy, dataset=ds, seed=args.seed, device="cpu", verbose=0, **kwargs)
 t = time.time()
-model.learn(steps, callback=CheckpointCallback(5000, str(out), name_prefix="model"), log_interval=1000)
-model.save(out / f"model_{steps}.zip")
-print(algo, seed, "done in", time.time() - t, flush=True)
+model.learn(args.steps, callback=CheckpointCallback(5000, str(out), name_prefix="model"), log_interval=1000)
+model.save(out / f"model_{args.steps}.zip")
+print(out.name, "done in", time.time() - t, flush=True)

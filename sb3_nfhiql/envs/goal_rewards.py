@@ -8,10 +8,12 @@ state observation that hold those quantities, with OGBench's tolerances converte
 The rules read the goal vector the way OGBench builds it (``ogbench/locomaze/*.py``, ``compute_observation`` of
 ``ogbench/manipspace/envs/*.py``); :func:`ogbench_success_rule` checks the observation size against that layout, so
 a change in OGBench fails loudly instead of scoring the wrong coordinates. The goal observation OGBench gives at reset
-is taken two simulator steps after the objects were put on their targets, and in float32: against the simulator's
-own targets it was off by at most 9e-5 m over the five tasks of cube-double and scene (locomotion goals: 1e-6 m, the
-float32 rounding), which ``test_goal_vector_matches_simulator_targets`` in ``tests/test_envs.py`` bounds by 2e-4 m.
-Tolerances are 0.04 to 1 m, so the rule and OGBench can only disagree on a state within 2e-4 m of a tolerance.
+is taken two simulator steps, with actions from the env's unseeded action space, after the objects were put on their
+targets, and in float32. Against the simulator's own targets, over 100 action-space seeds x 5 tasks of cube-double
+and scene, cubes and drawer were off by at most 9e-5 m (locomotion goals: 1e-6 m, the float32 rounding); the window
+was off by more than 2e-4 m in 3.6% of resets and by at most 4.5e-3 m, where those random steps let the arm brush it.
+``test_goal_vector_matches_simulator_targets`` in ``tests/test_envs.py`` bounds them by 2e-4 m and 1e-2 m.
+Tolerances are 0.04 to 1 m, so the rule and OGBench can only disagree on a state that close to a tolerance.
 """
 
 from __future__ import annotations
