@@ -29,7 +29,7 @@ from sb3_nfhiql.hyperparams import eval_policy_kwargs, read_hyperparams  # noqa:
 from sb3_nfhiql.tune.engines import MissingEngineError, journal_storage, require  # noqa: E402
 from sb3_nfhiql.tune.optimize import optimize  # noqa: E402
 from sb3_nfhiql.tune.spaces import (  # noqa: E402
-    SAMPLERS, ZooSampler, merge_hyperparams, register_zoo_samplers, to_source,
+    CPU, SAMPLERS, SPACES, ZooSampler, get_space, merge_hyperparams, register_zoo_samplers, to_source,
 )
 from sb3_nfhiql.tune.sweep import RUNS_FILE, sweep  # noqa: E402
 
@@ -87,6 +87,55 @@ def test_every_space_builds_its_algorithm(algo, small_point_dataset) -> None:
         assert getattr(model.policy, head)["n_couplings"] == head_kwargs["n_couplings"]
         assert model.policy.value_hidden == (32, 32)  # the base's value network survives the merge
     assert set(trial.params) >= {"learning_rate", "batch_size"}
+
+
+# What the reference space drew before the "cpu" space existed: a study started then must rebuild its trials.
+REFERENCE_PARAMS = {
+    "hiql": {"learning_rate", "batch_size", "expectile", "high_alpha", "low_alpha", "subgoal_steps"},
+    "nfhiql": {"learning_rate", "batch_size", "expectile", "high_alpha", "low_alpha", "subgoal_steps",
+               "high_n_couplings", "high_width", "high_noise_std", "low_n_couplings", "low_width", "low_noise_std"},
+}
+
+
+@pytest.mark.parametrize("algo", ["hiql", "nfhiql"])
+def test_the_reference_space_draws_what_it_drew(algo) -> None:
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    sampled = get_space(algo)(trial)
+    assert set(trial.params) == REFERENCE_PARAMS[algo]
+    assert "value_hidden" not in sampled.get("policy_kwargs", {})
+
+
+@pytest.mark.parametrize("algo", sorted(SAMPLERS))
+def test_the_cpu_space_builds_its_algorithm_within_its_ranges(algo, small_point_dataset) -> None:
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=3))
+    for _ in range(8):
+        trial = study.ask()
+        sampled = get_space(algo, "cpu")(trial)
+        assert sampled["batch_size"] in CPU.batch_sizes and CPU.learning_rate[0] <= sampled["learning_rate"] <= 2e-3
+        pk = sampled.get("policy_kwargs", {})
+        if algo != "gcbc":  # the value network is searched for every algorithm that has one
+            assert pk["value_hidden"][0] in CPU.value_widths and len(pk["value_hidden"]) in CPU.value_depths
+        heads = [pk[k] for k in ("high_actor_kwargs", "low_actor_kwargs", "actor_kwargs") if k in pk]
+        for head in heads:
+            if "n_couplings" in head:  # a flow: no 512-wide coupling nets on a CPU
+                assert head["n_couplings"] <= CPU.couplings[1] and head["hidden"][0] in CPU.flow_widths
+                assert len(head["hidden"]) in CPU.flow_depths
+            else:  # HIQL's Gaussian actors: one size for both levels
+                assert head["hidden"] == heads[0]["hidden"] and head["hidden"][0] in CPU.actor_widths
+        if algo in ("hiql", "nfhiql"):
+            assert len(heads) == 2
+        model = get_algo(algo)(dataset=small_point_dataset, batch_size=32,
+                               **{k: v for k, v in sampled.items() if k != "batch_size"})
+        if pk.get("value_hidden"):
+            assert model.policy.value_hidden == pk["value_hidden"]
+        # FixedTrial rebuilds the trial: what best.yml and --trial-id do.
+        assert get_space(algo, "cpu")(optuna.trial.FixedTrial(trial.params)) == sampled
+
+
+def test_an_unknown_space_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"space: expected one of \['cpu', 'reference'\], found 'gpu'"):
+        get_space("hiql", "gpu")
+    assert sorted(SPACES) == ["cpu", "reference"]
 
 
 def test_policy_kwargs_source_reads_back() -> None:
@@ -158,6 +207,19 @@ def test_study_writes_its_outputs_and_resumes_from_another_process(tiny) -> None
     assert [t.number for t in resumed.trials] == [0, 1, 2, 3]
     assert resumed.trials[2].params != resumed.trials[0].params  # the resumed sampler does not repeat the first draws
     assert len((folder / "trials.csv").read_text().splitlines()) == 1 + 4
+
+
+def test_a_study_keeps_its_space(tiny) -> None:
+    logs, conf = tiny["root"] / "spaces", str(tiny["conf"] / "gcbc.yml")
+    study = optimize("gcbc", ENV, n_trials=1, n_timesteps=2, eval_freq=0, eval_episodes=1, log_folder=str(logs),
+                     conf_file=conf, device="cpu", verbose=0, space="cpu")
+    assert study.user_attrs["space"] == "cpu" and study.trials[0].params["batch_size"] in CPU.batch_sizes
+    best = yaml.safe_load((logs / "optuna" / f"gcbc-{ENV}" / "best.yml").read_text())
+    assert best[f"{ENV}@tuned"]["batch_size"] == study.trials[0].params["batch_size"]
+    with pytest.raises(ValueError, match=r"space: expected 'cpu', the space study 'gcbc-.*' was started with.*"
+                                         r"found 'reference'"):
+        optimize("gcbc", ENV, n_trials=1, n_timesteps=2, log_folder=str(logs), conf_file=conf, device="cpu",
+                 verbose=0, space="reference")
 
 
 def test_the_pruner_stops_a_trial_at_an_evaluation(tiny, monkeypatch) -> None:

@@ -30,7 +30,7 @@ from typing import Any, Optional, Sequence
 
 from sb3_nfhiql.evaluation import GoalEvalCallback
 from sb3_nfhiql.tune.engines import MissingEngineError, is_journal_path, journal_storage, require
-from sb3_nfhiql.tune.spaces import get_space, merge_hyperparams
+from sb3_nfhiql.tune.spaces import SPACES, get_space, merge_hyperparams
 
 SAMPLERS = ("tpe", "random")
 PRUNERS = ("median", "none")
@@ -189,6 +189,7 @@ def optimize(
     n_eval_envs: Optional[int] = None,
     eval_env_kwargs: Optional[dict[str, Any]] = None,
     verbose: int = 1,
+    space: Optional[str] = None,
 ) -> Any:
     """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``.
 
@@ -219,11 +220,14 @@ def optimize(
     :param n_eval_envs: envs per evaluation task (default: one per episode, up to 10)
     :param eval_env_kwargs: passed to the evaluation env, over the entry's ``env_kwargs``
     :param verbose: 0 silent, 1 one line per finished trial
+    :param space: the search ranges, ``"reference"`` or ``"cpu"`` (:data:`sb3_nfhiql.tune.spaces.SPACES`; default
+        ``"cpu"`` for the ``cpu`` preset, else ``"reference"``); a study keeps the space it was started with
     """
     from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams
 
-    space = get_space(algo)
+    space_name = space if space is not None else ("cpu" if preset == "cpu" else "reference")
+    sample = get_space(algo, space_name)
     algo_cls = get_algo(algo)
     _check("n_trials", n_trials, isinstance(n_trials, int) and n_trials >= 1, "an integer >= 1")
     _check("n_jobs", n_jobs, isinstance(n_jobs, int) and (n_jobs >= 1 or n_jobs == -1), "an integer >= 1 or -1")
@@ -260,6 +264,10 @@ def optimize(
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # one line per trial of ours instead
     study = optuna.create_study(storage=storage_obj, study_name=study_name, direction="maximize",
                                 pruner=_make_pruner(pruner, n_timesteps), load_if_exists=True)
+    started_with = study.user_attrs.get("space", "reference" if study.trials else space_name)
+    # The same parameter names with other ranges would make the sampler's history and best.yml lie.
+    _check("space", space_name, started_with == space_name, f"{started_with!r}, the space study {study_name!r} "
+           "was started with (or another --study-name)")
     worker = f"{socket.gethostname()}:{os.getpid()}"
     retried = _retry_dead_trials(study, worker) if storage is None or is_journal_path(storage) else 0
     existing = len(study.trials)
@@ -270,7 +278,7 @@ def optimize(
     # What the outputs need, stored in the study so that any process attached to it can write them.
     for key, value in {"command": " ".join(sys.argv), "algo": algo, "env_id": env_id, "entry": hp.entry,
                        "base_entry": json.dumps(hp.raw, default=str), "n_timesteps": n_timesteps,
-                       "eval_episodes": eval_episodes}.items():
+                       "eval_episodes": eval_episodes, "space": space_name}.items():
         if key not in study.user_attrs:
             study.set_user_attr(key, value)
     if verbose:
@@ -296,7 +304,7 @@ def optimize(
         eval_seed = seed + TUNING_SEED_OFFSET + trial.number
         trial.set_user_attr("worker", worker)
         trial.set_user_attr("eval_seed", eval_seed)
-        kwargs = merge_hyperparams(algo_kwargs, space(trial))
+        kwargs = merge_hyperparams(algo_kwargs, sample(trial))
         callback = TrialEvalCallback(
             trial, env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=eval_seed,
             env_kwargs=env_kwargs, verbose=0,
@@ -397,6 +405,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--storage", default=None, help="RDB URL (sqlite:///..., postgresql://...) or journal file (*.log) "
                    "of a shared study (default: LOG/optuna/STUDY/journal.log)")
     p.add_argument("--study-name", default=None, help="study name (default ALGO-ENV[@PRESET])")
+    p.add_argument("--space", default=None, choices=sorted(SPACES),
+                   help="search ranges (default: cpu with --preset cpu, else reference)")
     p.add_argument("--sampler", default="tpe", choices=SAMPLERS, help="Optuna sampler")
     p.add_argument("--pruner", default="median", choices=PRUNERS, help="Optuna pruner")
     p.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process (threads)")
@@ -424,6 +434,7 @@ def run(args: argparse.Namespace) -> Any:
             threads=args.threads, max_total_trials=args.max_total_trials, dataset_fraction=args.dataset_fraction,
             overrides=parse_overrides(args.hyperparams), device=args.device or "auto", n_eval_envs=args.n_eval_envs,
             eval_env_kwargs=parse_overrides(args.eval_env_kwargs), verbose=args.verbose,
+            space=args.space,
         )
     except MissingEngineError as exc:
         raise SystemExit(f"sb3-nfhiql optimize: {exc}") from None

@@ -100,7 +100,7 @@ def write_best(study: Any, folder: pathlib.Path) -> Optional[pathlib.Path]:
         return None
     attrs = study.user_attrs
     algo, env_id = attrs["algo"], attrs["env_id"]
-    sampled = get_space(algo)(optuna.trial.FixedTrial(best.params))
+    sampled = get_space(algo, attrs.get("space", "reference"))(optuna.trial.FixedTrial(best.params))
     entry = tuned_entry(json.loads(attrs["base_entry"]), sampled)
     # The budget the trial was measured at; longer runs may want another learning rate schedule, not other values.
     entry["n_timesteps"] = int(attrs["n_timesteps"])
