@@ -11,7 +11,9 @@ unless ``--address`` names a cluster): each is ``sb3-nfhiql train`` with the con
 ``OUT/ALGO/ENV_N``, with ``fraction`` a seeded random half of the episodes (the seed of the split is the run's
 seed), evaluated on the 5 tasks at regular points. The figure of a run is the mean of its last three evaluations
 (OGBench: 800k, 900k, 1M). Raw results go to ``OUT/runs.jsonl`` (re-running skips finished runs and retries failed
-ones); ``table.md`` has the paper's form (mean +- std over seeds); ``curves.png`` and ``fractions.png`` the plots.
+ones); ``table.md`` has the paper's form (mean +- std over seeds, and each seed's value), the drop from the
+larger to the smaller fraction with a bootstrap 95% interval, and the difference of two algorithms' drops (the
+paper's claim is that NF-HIQL's is smaller than HIQL's); ``curves.png`` and ``fractions.png`` the plots.
 """
 
 from __future__ import annotations
@@ -57,6 +59,30 @@ def report_rows(out: pathlib.Path) -> list[dict[str, Any]]:
     return rows
 
 
+def bootstrap_interval(samples: list[list[float]], statistic: Any, n: int = 10_000, seed: int = 0,
+                       level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``statistic(*resampled)``: each list of ``samples`` is resampled with
+    replacement on its own (seeds are independent runs; with 3 seeds the interval is crude, and says so by its width).
+
+    :param samples: one list of per-seed values per group
+    :param statistic: a function of the resampled groups (numpy arrays of shape ``(n, len(group))``) to ``(n,)``
+    :param n: bootstrap draws
+    :param seed: the draws' seed (the interval is reproducible)
+    :param level: coverage
+    """
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    draws = [np.asarray(g, dtype=float)[rng.integers(0, len(g), size=(n, len(g)))] for g in samples]
+    values = statistic(*draws)
+    tail = 100 * (1 - level) / 2
+    return float(np.percentile(values, tail)), float(np.percentile(values, 100 - tail))
+
+
+def _drop(full: Any, half: Any) -> Any:
+    return full.mean(axis=-1) - half.mean(axis=-1)
+
+
 def report(out: pathlib.Path) -> str:
     """Markdown table (mean +- std over seeds of the final success, %) and plots, from ``runs.jsonl``."""
     import matplotlib
@@ -77,7 +103,8 @@ def report(out: pathlib.Path) -> str:
         if not vals:
             return vals, "-"
         sd = statistics.stdev(vals) if len(vals) > 1 else 0.0
-        return vals, f"{statistics.mean(vals):.1f} ± {sd:.1f} (n={len(vals)})"
+        seeds = ", ".join(f"{v:.0f}" for v in vals)
+        return vals, f"{statistics.mean(vals):.1f} ± {sd:.1f} (n={len(vals)}: {seeds})"
 
     lines = []
     for fraction in fractions:
@@ -87,15 +114,34 @@ def report(out: pathlib.Path) -> str:
         for task in tasks:
             lines.append(f"| {task} | " + " | ".join(cell(a, task, fraction)[1] for a in algos) + " |")
     if len(fractions) == 2:
-        lines.append("\n**Drop from 100% to 50% of the data** (percentage points, mean over seeds; lower is better)\n")
+        lines.append(f"\n**Drop from {int(100 * fractions[0])}% to {int(100 * fractions[1])}% of the data** "
+                     "(percentage points, mean over seeds [bootstrap 95% interval]; lower is better)\n")
         lines.append("| task | " + " | ".join(a.upper() for a in algos) + " |")
         lines.append("|---" * (len(algos) + 1) + "|")
         for task in tasks:
             cells = []
             for a in algos:
                 full, half = cell(a, task, fractions[0])[0], cell(a, task, fractions[1])[0]
-                cells.append(f"{statistics.mean(full) - statistics.mean(half):+.1f}" if full and half else "-")
+                if full and half:
+                    lo, hi = bootstrap_interval([full, half], _drop)
+                    cells.append(f"{statistics.mean(full) - statistics.mean(half):+.1f} [{lo:+.1f}, {hi:+.1f}]")
+                else:
+                    cells.append("-")
             lines.append(f"| {task} | " + " | ".join(cells) + " |")
+        pairs = [(a, b) for a, b in (("hiql", "nfhiql"), ("gciql", "nfgciql")) if a in algos and b in algos]
+        for base, flow in pairs:
+            lines.append(f"\n**{base.upper()}'s drop minus {flow.upper()}'s** (points [bootstrap 95% interval]; "
+                         f"above 0: {flow.upper()} loses less)\n")
+            lines.append("| task | difference |")
+            lines.append("|---|---|")
+            for task in tasks:
+                groups = [cell(a, task, f)[0] for a in (base, flow) for f in fractions]
+                if not all(groups):
+                    lines.append(f"| {task} | - |")
+                    continue
+                diff = _drop(*map(np.asarray, groups[:2])) - _drop(*map(np.asarray, groups[2:]))
+                lo, hi = bootstrap_interval(groups, lambda a, b, c, d: _drop(a, b) - _drop(c, d))
+                lines.append(f"| {task} | {float(diff):+.1f} [{lo:+.1f}, {hi:+.1f}] |")
     table = "\n".join(lines)
     (out / "table.md").write_text(table + "\n")
 

@@ -8,7 +8,7 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 
-from compare import report  # noqa: E402
+from compare import bootstrap_interval, report  # noqa: E402
 
 
 def test_report_table_and_plots(tmp_path) -> None:
@@ -20,10 +20,27 @@ def test_report_table_and_plots(tmp_path) -> None:
                                  timesteps=[1, 2, 3], success=[0.0, final, final], final=final))
     (tmp_path / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
     table = report(tmp_path)
-    assert "| pointmaze-medium-navigate-v0 | 60.0 ± 14.1 (n=2) | 60.0 ± 0.0 (n=2) |" in table
-    assert "| pointmaze-medium-navigate-v0 | 50.0 ± 14.1 (n=2) | 20.0 ± 14.1 (n=2) |" in table
-    assert "| pointmaze-medium-navigate-v0 | +10.0 | +40.0 |" in table
+    assert "| pointmaze-medium-navigate-v0 | 60.0 ± 14.1 (n=2: 50, 70) | 60.0 ± 0.0 (n=2: 60, 60) |" in table
+    assert "| pointmaze-medium-navigate-v0 | 50.0 ± 14.1 (n=2: 40, 60) | 20.0 ± 14.1 (n=2: 10, 30) |" in table
+    # Drops with their intervals: resampling 2 seeds of each group gives every mean between the extremes.
+    assert "| pointmaze-medium-navigate-v0 | +10.0 [-10.0, +30.0] | +40.0 [+30.0, +50.0] |" in table
+    assert "**HIQL's drop minus NFHIQL's**" in table
+    assert "| pointmaze-medium-navigate-v0 | +30.0 [" in table
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "fractions.png").stat().st_size > 1000
+
+
+def test_bootstrap_interval() -> None:
+    import numpy as np
+
+    def mean_diff(a, b):
+        return a.mean(axis=-1) - b.mean(axis=-1)
+
+    assert bootstrap_interval([[60.0] * 3, [40.0] * 3], mean_diff) == (20.0, 20.0)  # no spread, no width
+    lo, hi = bootstrap_interval([[60, 70, 80], [40, 40, 40]], mean_diff)
+    assert 20 <= lo < 30 < hi <= 40  # around the observed 30, within what resampling can reach
+    assert bootstrap_interval([[60, 70, 80], [40, 40, 40]], mean_diff) == (lo, hi)  # seeded
+    wide = bootstrap_interval([[60, 70, 80], [40, 40, 40]], mean_diff, level=0.99)
+    assert wide[0] <= lo and wide[1] >= hi and np.isfinite(wide).all()
 
 
 def test_report_reads_the_sweep_rows(tmp_path) -> None:
@@ -37,7 +54,7 @@ def test_report_reads_the_sweep_rows(tmp_path) -> None:
             row("hiql", 0, [0.0, 0.2, 0.2, 0.2]), row("hiql", 1, [], "failed")]
     (tmp_path / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
     table = report(tmp_path)
-    assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2) | 20.0 ± 0.0 (n=1) |" in table
+    assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2: 60, 90) | 20.0 ± 0.0 (n=1: 20) |" in table
 
 
 def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:
