@@ -3,6 +3,7 @@ task, env seed 1000; resumable: results are appended to a jsonl and configuratio
 
     python benchmarks/experiments/eval_strategies.py ALGO MODEL.zip OUT.jsonl HIGH:LOW:N:SPREAD[:INTERVAL] ...
     e.g. zero:zero:16:1.0  mode:zero:16:1.0  zero:zero:16:1.0:12
+A flat policy (NF-GCIQL) has one actor: HIGH is its strategy, LOW and INTERVAL are ignored (write ``-``).
 """
 import json, pathlib, sys, time
 import torch as th
@@ -18,9 +19,13 @@ for high, low, n, spread, interval in configs:
     key = f"{path}|{high}/{low}/{n}/{spread}" + (f"/k{interval}" if interval != "1" else "")
     if key in done:
         continue
-    for head, strategy in ((model.policy.high_actor, high), (model.policy.low_actor, low)):
+    policy = model.policy
+    levels = ((policy.high_actor, high), (policy.low_actor, low)) if hasattr(policy, "high_actor") else (
+        (policy.actor, high),)
+    for head, strategy in levels:
         head.deterministic_strategy, head.n_samples, head.best_of_n_temperature = strategy, int(n), float(spread)
-    model.policy.subgoal_update_interval = int(interval)
+    if hasattr(policy, "subgoal_update_interval"):
+        policy.subgoal_update_interval = int(interval)
     model.policy._drop_numpy_policy()
     t = time.time()
     r = evaluate_goal_reaching(model, "pointmaze-medium-navigate-v0", episodes_per_task=20, n_envs=10, seed=1000)
