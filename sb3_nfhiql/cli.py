@@ -122,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-freq", type=int, default=None,
                        help="evaluate every N gradient steps (<= 0: never; default: a quarter of the run)")
     train.add_argument("--save-freq", type=int, default=-1, help="checkpoint every N gradient steps (<= 0: never)")
+    train.add_argument("--resume-from", default=None, metavar="RUN_DIR", help="continue that run folder from its "
+                       "latest rl_model_N_steps.zip to -n steps (the checkpoint's hyperparameters)")
     train.add_argument("--log-interval", type=int, default=None,
                        help="gradient steps between log lines (default: a twentieth of the run, at most 5000)")
     train.add_argument("-tb", "--tensorboard-log", default=None,
@@ -188,6 +190,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path, load_dataset
     from sb3_nfhiql.evaluation import GoalEvalCallback, evaluate_goal_reaching
     from sb3_nfhiql.hyperparams import HyperparamsError, default_config_path, read_hyperparams
+    from sb3_nfhiql.runs import check_resumed_config, resume_point
 
     started = time.time()
     # 1. The flags, the YAML entry and the installed extras: cheap, so before anything slow.
@@ -206,6 +209,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     env_id = args.env or DEFAULT_ENV
     preset = args.preset if args.preset is not None else ("cpu" if args.env is None else "reference")
     algo_cls = get_algo(args.algo)
+    resume = args.resume_from and resume_point("--resume-from", pathlib.Path(args.resume_from), args.algo, env_id)
     conf = pathlib.Path(args.conf_file) if args.conf_file else default_config_path(args.algo)
     overrides = _kv(args.hyperparams, "-params")
     hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
@@ -261,9 +265,13 @@ def train(args: argparse.Namespace) -> pathlib.Path:
         # SB3 checks some constructor arguments with assert (learning_rate: "must be a float or a callable"): at this
         # point, before any step, that is a value of the entry or of -params, not a bug.
         raise HyperparamsError(f"{conf}[{hp.entry!r}]: {algo_cls.__name__} refused a value: {exc}") from exc
+    if resume:  # bit-identical to a run that never stopped (optimiser, sampler and RNG states are saved)
+        model = algo_cls.load(resume[0], dataset=dataset, device=args.device, verbose=args.verbose,
+                              tensorboard_log=args.tensorboard_log)
+        print(f"Resuming {resume[0]} at step {model.num_timesteps}")
 
     # 5. Training starts: the run folder exists from here on, and goes away again if nothing was saved in it.
-    run_dir, created = claim_run_dir(args.log_folder, args.algo, env_id)
+    run_dir, created = (resume[0].parent, []) if resume else claim_run_dir(args.log_folder, args.algo, env_id)
     tb_dir: Optional[pathlib.Path] = None
     logger: Optional[Logger] = None
     try:
@@ -271,6 +279,8 @@ def train(args: argparse.Namespace) -> pathlib.Path:
         params_dir.mkdir(parents=True, exist_ok=True)
         config = _run_config(args, hp, conf, preset, overrides, n_timesteps, eval_freq, eval_episodes, n_eval_envs,
                              log_interval, source, source_path, episodes, cli_eval_env_kwargs, eval_env_kwargs)
+        if resume:
+            check_resumed_config("--resume-from", params_dir / "config.yml", config)
         (params_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=True))
         # env_kwargs as rl-zoo's enjoy reads them from args.yml
         saved_args = {**{k: v for k, v in sorted(vars(args).items()) if k != "func"},
@@ -278,12 +288,14 @@ def train(args: argparse.Namespace) -> pathlib.Path:
         (params_dir / "args.yml").write_text(yaml.safe_dump(saved_args))
         print(f"Run folder: {run_dir}  (entry {hp.entry!r} of {conf})")
 
-        formats = [make_output_format(f, str(run_dir)) for f in (["stdout", "csv"] if args.verbose else ["csv"])]
+        # A resumed run logs beside the first part's progress.csv, which SB3's CSV writer would truncate.
+        log_dir = run_dir / f"resumed_at_{resume[1]}" if resume else run_dir
+        formats = [make_output_format(f, str(log_dir)) for f in (["stdout", "csv"] if args.verbose else ["csv"])]
         if args.tensorboard_log is not None:
             # rl-zoo's layout: TB/ENV/ALGO_N, N the run folder's number.
             tb_dir = pathlib.Path(args.tensorboard_log) / env_id / f"{args.algo}_{run_dir.name.rsplit('_', 1)[1]}"
             formats.append(make_output_format("tensorboard", str(tb_dir)))
-        logger = Logger(str(run_dir), formats)
+        logger = Logger(str(log_dir), formats)
         model.set_logger(logger)
 
         callbacks: list[Any] = []
@@ -294,11 +306,14 @@ def train(args: argparse.Namespace) -> pathlib.Path:
                     env_kwargs=eval_env_kwargs, best_model_save_path=run_dir, log_path=run_dir, verbose=args.verbose,
                 )
             )
+            if resume and (run_dir / "evaluations.npz").exists():
+                callbacks[0].restore(run_dir / "evaluations.npz", up_to=model.num_timesteps)
         if args.save_freq > 0:
             callbacks.append(
                 CheckpointCallback(save_freq=args.save_freq, save_path=str(run_dir), name_prefix="rl_model")
             )
-        model.learn(n_timesteps, callback=callbacks, log_interval=log_interval, progress_bar=not args.no_progress)
+        model.learn(n_timesteps - (model.num_timesteps if resume else 0), callback=callbacks, log_interval=log_interval,
+                    progress_bar=not args.no_progress, reset_num_timesteps=not resume)
         model.save(run_dir / f"{env_id}.zip")
         print(f"Saved {run_dir / (env_id + '.zip')}")
     except BaseException:

@@ -296,6 +296,7 @@ class GoalEvalCallback(BaseCallback):
         self.render_video_dir = render_video_dir
         self.eval_kwargs = dict(eval_kwargs or {})
         self.best_success = -np.inf
+        self.calls_before = 0
         self.last_result: Optional[GoalEvalResult] = None
         self.evaluations_timesteps: list[int] = []
         self.evaluations_results: list[np.ndarray] = []
@@ -312,7 +313,8 @@ class GoalEvalCallback(BaseCallback):
             self.callback_on_new_best.init_callback(self.model)
 
     def _on_step(self) -> bool:
-        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+        # Calls before a resume count too: a resumed run evaluates at the same steps as one that never stopped.
+        if self.eval_freq > 0 and (self.n_calls + self.calls_before) % self.eval_freq == 0:
             return self.evaluate()
         return True
 
@@ -367,6 +369,24 @@ class GoalEvalCallback(BaseCallback):
             if self.callback_on_new_best is not None:
                 continue_training = self.callback_on_new_best.on_step()
         return continue_training
+
+    def restore(self, path: Union[str, os.PathLike], up_to: int) -> None:
+        """Take back the evaluations a run wrote to ``path`` (``evaluations.npz``) at steps <= ``up_to``, and the
+        best success among them: a resumed run then writes the whole curve and keeps its best model.
+
+        :param path: an ``evaluations.npz`` written by this callback
+        :param up_to: the step the run resumes from
+        """
+        with np.load(path, allow_pickle=False) as data:
+            keep = np.asarray(data["timesteps"]) <= up_to
+            self.evaluations_timesteps = [int(t) for t in np.asarray(data["timesteps"])[keep]]
+            self.evaluations_results = list(np.asarray(data["results"])[keep])
+            self.evaluations_length = list(np.asarray(data["ep_lengths"])[keep])
+            self.evaluations_successes = list(np.asarray(data["successes"])[keep])
+            self.evaluations_task_successes = list(np.asarray(data["task_successes"])[keep])
+        if self.evaluations_task_successes:
+            self.best_success = max(float(np.mean(t)) for t in self.evaluations_task_successes)
+        self.calls_before = int(up_to)
 
     def _save_best(self) -> None:
         assert self.best_model_save_path is not None

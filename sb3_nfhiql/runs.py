@@ -46,6 +46,68 @@ def claim_run_dir(log_folder: str, algo: str, env_id: str) -> tuple[pathlib.Path
         return run, created
 
 
+def latest_checkpoint(run_dir: pathlib.Path) -> Optional[tuple[pathlib.Path, int]]:
+    """The run folder's ``rl_model_N_steps.zip`` of largest N, and N; None when it holds none.
+
+    :param run_dir: a run folder
+    """
+    found = []
+    for path in run_dir.glob("rl_model_*_steps.zip"):
+        steps = path.name[len("rl_model_"):-len("_steps.zip")]
+        if steps.isdigit() and path.is_file():
+            found.append((int(steps), path))
+    return (max(found)[1], max(found)[0]) if found else None
+
+
+def resume_point(flag: str, run_dir: pathlib.Path, algo: str, env_id: str) -> tuple[pathlib.Path, int]:
+    """The checkpoint ``train --resume-from`` continues from, after checking that the folder is a run of the same
+    algorithm and env; a ``ValueError`` naming ``flag`` otherwise.
+
+    :param flag: the flag to name in errors
+    :param run_dir: the run folder
+    :param algo: algorithm name of this invocation
+    :param env_id: env id of this invocation
+    """
+    if not run_dir.is_dir():
+        raise ValueError(f"{flag}: expected a run folder, found no folder at {str(run_dir)!r}")
+    saved = run_dir / env_id / "args.yml"
+    if not saved.is_file():
+        found = sorted(p.parent.name for p in run_dir.glob("*/args.yml"))
+        raise ValueError(f"{flag}: expected a run of env {env_id!r} ({env_id}/args.yml), found runs of {found}")
+    import yaml
+
+    saved_algo = (yaml.safe_load(saved.read_text()) or {}).get("algo")
+    if saved_algo != algo:
+        raise ValueError(f"{flag}: expected a run of --algo {algo!r}, found a run of {saved_algo!r} in {run_dir}")
+    point = latest_checkpoint(run_dir)
+    if point is None:
+        raise ValueError(f"{flag}: expected rl_model_N_steps.zip checkpoints (train with --save-freq) in "
+                         f"{run_dir}, found none")
+    return point
+
+
+# What may change between a run and its resumption: its length and how it reports.
+RESUMABLE_CHANGES = ("n_timesteps", "log_interval", "set_by_cli", "tensorboard_log")
+
+
+def check_resumed_config(flag: str, saved: pathlib.Path, config: dict[str, Any]) -> None:
+    """Refuse to resume a run with other settings than it was started with (``config.yml``): the checkpoint's
+    hyperparameters would win, and the new ones would be silently ignored.
+
+    :param flag: the flag to name in errors
+    :param saved: the run's ``config.yml``
+    :param config: what this invocation would write there
+    """
+    import yaml
+
+    before = yaml.safe_load(saved.read_text()) if saved.is_file() else {}
+    changed = sorted(k for k in set(before) | set(config)
+                     if k not in RESUMABLE_CHANGES and _plain(before.get(k)) != _plain(config.get(k)))
+    if changed:
+        diff = "; ".join(f"{k}: {before.get(k)!r} -> {config.get(k)!r}" for k in changed)
+        raise ValueError(f"{flag}: expected the settings the run was started with ({saved}), found {diff}")
+
+
 def holds_saved_model(run_dir: pathlib.Path) -> bool:
     """Whether the run folder holds a model zip (final, best or checkpoint): then a failed run keeps its folder."""
     return any(p.is_file() for p in run_dir.glob("*.zip"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -123,3 +124,53 @@ def test_malformed_yaml_is_a_clear_error(tmp_path) -> None:
     path = _write(tmp_path, "- just\n- a list\n")
     with pytest.raises(HyperparamsError, match="mapping"):
         read_hyperparams(path, ENV, get_algo("nfhiql"))
+
+
+def test_resume_from_continues_a_run_as_if_it_never_stopped(tmp_path, data_dir) -> None:
+    import torch as th
+
+    def args(logs: pathlib.Path, steps: int, *extra: str) -> list[str]:
+        return ["train", "--algo", "nfhiql", "--env", ENV, "-n", str(steps), "--dataset-episodes", "3",
+                "--eval-freq", "10", "--eval-episodes", "1", "--save-freq", "10", "-f", str(logs),
+                "--eval-env-kwargs", "max_episode_steps:5", "--threads", "1", "--no-progress", "--no-final-eval",
+                *extra, "-params", "batch_size:32", TINY]
+
+    assert main(args(tmp_path / "straight", 20)) == 0
+    assert main(args(tmp_path / "stopped", 10)) == 0  # a run that stopped after its first checkpoint
+    run = tmp_path / "stopped" / "nfhiql" / f"{ENV}_1"
+    assert main(args(tmp_path / "stopped", 20, "--resume-from", str(run))) == 0
+    assert not (tmp_path / "stopped" / "nfhiql" / f"{ENV}_2").exists()  # the same folder, no new run
+
+    straight_run = tmp_path / "straight" / "nfhiql" / f"{ENV}_1"
+    a, b = (get_algo("nfhiql").load(r / f"{ENV}.zip", device="cpu") for r in (straight_run, run))
+    assert a.num_timesteps == b.num_timesteps == 20
+    for (name, pa), pb in zip(a.policy.state_dict().items(), b.policy.state_dict().values()):
+        assert th.equal(pa, pb), name
+    ea, eb = (np.load(r / "evaluations.npz") for r in (straight_run, run))
+    assert eb["timesteps"].tolist() == [10, 20]  # the first part's evaluation kept, the second one appended
+    np.testing.assert_array_equal(ea["task_successes"], eb["task_successes"])
+    assert (run / "progress.csv").stat().st_size > 0 and (run / "resumed_at_10" / "progress.csv").exists()
+    assert (run / "rl_model_20_steps.zip").exists()
+
+
+def test_resume_from_refuses_what_it_cannot_continue(tmp_path, data_dir, capsys) -> None:
+    base = ["train", "--algo", "nfhiql", "--env", ENV, "-n", "4", "--dataset-episodes", "3", "--eval-freq", "0",
+            "--no-final-eval", "-f", str(tmp_path), "--threads", "1", "--no-progress", "-params", "batch_size:32", TINY]
+    assert main([*base, "--save-freq", "2"]) == 0
+    capsys.readouterr()
+    run = tmp_path / "nfhiql" / f"{ENV}_1"
+    cases = {
+        "no_folder": ([*base[:-3], "--resume-from", str(tmp_path / "nowhere"), *base[-3:]],
+                      "--resume-from: expected a run folder, found no folder at"),
+        "other_algo": ([*base[:2], "hiql", *base[3:-1], "--resume-from", str(run)],
+                       "--resume-from: expected a run of --algo 'hiql', found a run of 'nfhiql'"),
+        "other_settings": ([*base[:-2], "batch_size:64", TINY, "--resume-from", str(run)],
+                           "--resume-from: expected the settings the run was started with .*batch_size: 32 -> 64"),
+    }
+    for name, (argv, message) in cases.items():
+        assert main(argv) == 2, name
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and re.search(message, err), (name, err)
+    (run / "rl_model_2_steps.zip").unlink(), (run / "rl_model_4_steps.zip").unlink()
+    assert main([*base, "--resume-from", str(run)]) == 2
+    assert "expected rl_model_N_steps.zip checkpoints (train with --save-freq)" in capsys.readouterr().err

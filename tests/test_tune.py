@@ -321,3 +321,26 @@ def test_sweep_skips_finished_runs_and_records_failures(tiny, local_ray) -> None
     sweep(["nfhiql", "gcbc"], [ENV], [1.0], [0, 2], conf_file=str(tiny["bad"]), **common)
     lines = [json.loads(line) for line in runs_file.read_text().splitlines()]
     assert len(lines) == 7 + 2 and {r["algo"] for r in lines[7:]} == {"gcbc"}  # only the failed ones again
+
+
+def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None:
+    import torch as th
+
+    from sb3_nfhiql.tune.sweep import plan_runs, run_one, stopped_run
+
+    (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], preset="reference", n_timesteps=4, eval_freq=2,
+                           eval_episodes=1, dataset=None, dataset_episodes=None, data_dir=None,
+                           conf_file=str(tiny["conf"]), log_folder=tmp_path, threads=1, device="cpu", params=None)
+    assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "2"  # checkpoints at each evaluation
+    run = pathlib.Path(run_one(spec)["run_dir"])
+    straight = get_algo("nfhiql").load(run / f"{ENV}.zip", device="cpu")
+    assert stopped_run(spec) is None  # finished: nothing to resume
+    (run / f"{ENV}.zip").unlink(), (run / "rl_model_4_steps.zip").unlink()  # as if stopped after step 2
+    assert stopped_run(spec) == run
+    row = run_one(spec)
+    assert row["status"] == "ok" and row["run_dir"] == str(run) and row["timesteps"] == [2, 4], row
+    assert "--resume-from" in pathlib.Path(row["log"]).read_text()
+    resumed = get_algo("nfhiql").load(run / f"{ENV}.zip", device="cpu")
+    assert resumed.num_timesteps == 4
+    for (name, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
+        assert th.equal(a, b), name

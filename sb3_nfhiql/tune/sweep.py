@@ -9,7 +9,10 @@ Every run is one Ray task (``--cpus-per-run`` CPUs, ``--gpus-per-run`` GPUs) tha
 Without ``--address`` Ray runs embedded on this machine's cores; nothing needs to be started. The driver appends
 one row per finished run to ``LOG/runs.jsonl`` (status, final success, per-task success, the learning curve,
 seconds, run folder); running the same command again skips the finished runs and queues the failed ones again.
-Built-in datasets are generated once, before the runs start.
+Runs checkpoint every ``--save-freq`` steps (default: at each evaluation), and a run that was stopped (a killed
+driver, a lost node, the end of a session) continues from its latest checkpoint in its own folder
+(``train --resume-from``), bit-identical to a run that never stopped. Built-in datasets are generated once,
+before the runs start.
 """
 
 from __future__ import annotations
@@ -86,6 +89,29 @@ def _results(run_dir: pathlib.Path) -> dict[str, Any]:
     return out
 
 
+def stopped_run(spec: dict[str, Any]) -> Optional[pathlib.Path]:
+    """The folder of an earlier attempt at this run that stopped after a checkpoint and before its final model:
+    a run folder of the same algorithm and env whose saved ``train`` arguments are this run's.
+
+    :param spec: a run spec of :func:`plan_runs`
+    """
+    import yaml
+
+    from sb3_nfhiql import cli
+    from sb3_nfhiql.runs import latest_checkpoint
+
+    wanted = {k: v for k, v in vars(cli.build_parser().parse_args(spec["argv"])).items() if k not in ("func",)}
+    root = pathlib.Path(spec["argv"][spec["argv"].index("-f") + 1]) / spec["algo"]
+    for saved in sorted(root.glob(f"{spec['env']}_*/{spec['env']}/args.yml")):
+        run_dir = saved.parent.parent
+        if (run_dir / f"{spec['env']}.zip").exists() or latest_checkpoint(run_dir) is None:
+            continue
+        args = {k: v for k, v in (yaml.safe_load(saved.read_text()) or {}).items() if k in wanted}
+        if {**args, "resume_from": None} == {**wanted, "resume_from": None}:
+            return run_dir
+    return None
+
+
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     """Train one run with ``sb3-nfhiql train``'s own parser and function, its output into a log file; the row for
     ``runs.jsonl``. A failure is caught and returned as a row (status ``failed``, the error and its traceback).
@@ -99,12 +125,16 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     log.parent.mkdir(parents=True, exist_ok=True)
     run_dir: Optional[pathlib.Path] = None
     try:
-        with open(log, "w") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        with open(log, "a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
             from sb3_nfhiql import cli
 
-            print("sb3-nfhiql " + " ".join(spec["argv"]), flush=True)
+            argv = list(spec["argv"])
+            stopped = stopped_run(spec)
+            if stopped is not None:
+                argv += ["--resume-from", str(stopped)]
+            print("sb3-nfhiql " + " ".join(argv), flush=True)
             try:
-                run_dir = cli.train(cli.build_parser().parse_args(spec["argv"]))
+                run_dir = cli.train(cli.build_parser().parse_args(argv))
             except BaseException:
                 traceback.print_exc()
                 raise
@@ -138,6 +168,7 @@ def plan_runs(
     preset: str, n_timesteps: Optional[int], eval_freq: Optional[int], eval_episodes: Optional[int],
     dataset: Optional[str], dataset_episodes: Optional[int], data_dir: Optional[str], conf_file: Optional[str],
     log_folder: pathlib.Path, threads: int, device: str, params: Optional[Sequence[str]],
+    save_freq: Optional[int] = None,
 ) -> tuple[list[dict[str, Any]], set[str]]:
     """Every run's spec, and the built-in dataset names they use, after checking every flag and YAML entry.
 
@@ -157,6 +188,7 @@ def plan_runs(
     :param threads: torch threads of each run
     :param device: torch device of each run
     :param params: see :func:`sweep`
+    :param save_freq: see :func:`sweep`
     :return: ``(specs, built-in dataset names)``; a spec holds the key fields, the ``train`` command line
         (``argv``), its log file (``log``) and the settings recorded with its row
     """
@@ -193,6 +225,8 @@ def plan_runs(
                     "-conf", str(conf.resolve())]
             if float(fraction) != 1.0:
                 argv += ["--dataset-fraction", repr(float(fraction))]
+            steps = n_timesteps or hp.n_timesteps
+            argv += ["--save-freq", str(save_freq or eval_freq or max(steps // 4, 1))]
             for flag, value in (("--dataset", source),
                                 ("--dataset-episodes", dataset_episodes), ("-n", n_timesteps),
                                 ("--eval-freq", eval_freq), ("--eval-episodes", eval_episodes)):
@@ -235,6 +269,7 @@ def sweep(
     num_cpus: Optional[int] = None,
     params: Optional[Sequence[str]] = None,
     verbose: int = 1,
+    save_freq: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """Run every (algo, env, fraction, seed) not yet finished in ``log_folder`` as a Ray task; the rows of the grid.
 
@@ -259,7 +294,10 @@ def sweep(
     :param num_cpus: CPUs of the embedded Ray (default: all of this machine's)
     :param params: ``key:value`` overrides of every entry, as ``-params``
     :param verbose: 0 silent, 1 one line per finished run
+    :param save_freq: checkpoint every this many steps, which a stopped run resumes from (default: ``eval_freq``,
+        else a quarter of the run)
     """
+    _check("save_freq", save_freq, save_freq is None or save_freq >= 1, "None or an integer >= 1")
     _check("cpus_per_run", cpus_per_run, cpus_per_run > 0, "a number > 0")
     _check("gpus_per_run", gpus_per_run, gpus_per_run >= 0, "a number >= 0")
     _check("num_cpus", num_cpus, num_cpus is None or num_cpus >= 1, "None or an integer >= 1")
@@ -272,7 +310,7 @@ def sweep(
     specs, builtins = plan_runs(
         algos, envs, fractions, seeds, preset=preset, n_timesteps=n_timesteps, eval_freq=eval_freq,
         eval_episodes=eval_episodes, dataset=dataset, dataset_episodes=dataset_episodes, data_dir=data_dir,
-        conf_file=conf_file, log_folder=root, threads=threads, device=device, params=params,
+        conf_file=conf_file, log_folder=root, threads=threads, device=device, params=params, save_freq=save_freq,
     )
     done = read_runs(root)
     pending = [s for s in specs if done.get(run_key(s), {}).get("status") != "ok"]
@@ -363,6 +401,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="gradient steps of every run (default: the YAML's)")
     p.add_argument("--eval-freq", type=int, default=None, help="evaluate every N steps (default: 4 per run)")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation task (default: the YAML's)")
+    p.add_argument("--save-freq", type=int, default=None,
+                   help="checkpoint every N steps; a stopped run resumes from its latest (default: --eval-freq)")
     p.add_argument("--dataset", default=None, help="dataset path or built-in name (one env only)")
     p.add_argument("--dataset-episodes", type=int, default=None, help="episodes of the generated built-in datasets")
     p.add_argument("--data-dir", default=None, help="folder of OGBench ENV.npz files for envs without a generator")
@@ -389,7 +429,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, dataset=args.dataset, address=args.address,
             cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, log_folder=args.log_folder,
             conf_file=args.conf_file, dataset_episodes=args.dataset_episodes, data_dir=args.data_dir,
-            device=args.device, params=args.hyperparams, verbose=args.verbose,
+            device=args.device, params=args.hyperparams, verbose=args.verbose, save_freq=args.save_freq,
         )
     except MissingEngineError as exc:
         raise SystemExit(f"sb3-nfhiql sweep: {exc}") from None
