@@ -209,7 +209,8 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     env_id = args.env or DEFAULT_ENV
     preset = args.preset if args.preset is not None else ("cpu" if args.env is None else "reference")
     algo_cls = get_algo(args.algo)
-    resume = args.resume_from and resume_point("--resume-from", pathlib.Path(args.resume_from), args.algo, env_id)
+    resume = None if args.resume_from is None else resume_point("--resume-from", pathlib.Path(args.resume_from),
+                                                                args.algo, env_id)
     conf = pathlib.Path(args.conf_file) if args.conf_file else default_config_path(args.algo)
     overrides = _kv(args.hyperparams, "-params")
     hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
@@ -288,8 +289,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
         (params_dir / "args.yml").write_text(yaml.safe_dump(saved_args))
         print(f"Run folder: {run_dir}  (entry {hp.entry!r} of {conf})")
 
-        # A resumed run logs beside the first part's progress.csv, which SB3's CSV writer would truncate.
-        log_dir = run_dir / f"resumed_at_{resume[1]}" if resume else run_dir
+        log_dir = run_dir / f"resumed_at_{resume[1]}" if resume else run_dir  # SB3's CSV writer truncates
         formats = [make_output_format(f, str(log_dir)) for f in (["stdout", "csv"] if args.verbose else ["csv"])]
         if args.tensorboard_log is not None:
             # rl-zoo's layout: TB/ENV/ALGO_N, N the run folder's number.
