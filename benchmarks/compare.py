@@ -83,6 +83,10 @@ def _drop(full: Any, half: Any) -> Any:
     return full.mean(axis=-1) - half.mean(axis=-1)
 
 
+def _drop_difference(base_full: Any, base_half: Any, flow_full: Any, flow_half: Any) -> Any:
+    return _drop(base_full, base_half) - _drop(flow_full, flow_half)
+
+
 def report(out: pathlib.Path) -> str:
     """Markdown table (mean +- std over seeds of the final success, %) and plots, from ``runs.jsonl``."""
     import matplotlib
@@ -139,8 +143,8 @@ def report(out: pathlib.Path) -> str:
                 if not all(groups):
                     lines.append(f"| {task} | - |")
                     continue
-                diff = _drop(*map(np.asarray, groups[:2])) - _drop(*map(np.asarray, groups[2:]))
-                lo, hi = bootstrap_interval(groups, lambda a, b, c, d: _drop(a, b) - _drop(c, d))
+                diff = _drop_difference(*map(np.asarray, groups))
+                lo, hi = bootstrap_interval(groups, _drop_difference)
                 lines.append(f"| {task} | {float(diff):+.1f} [{lo:+.1f}, {hi:+.1f}] |")
     table = "\n".join(lines)
     (out / "table.md").write_text(table + "\n")

@@ -378,8 +378,9 @@ class GoalEvalCallback(BaseCallback):
         :param up_to: the step the run resumes from
         """
         with np.load(path, allow_pickle=False) as data:
-            keep = np.asarray(data["timesteps"]) <= up_to
-            self.evaluations_timesteps = [int(t) for t in np.asarray(data["timesteps"])[keep]]
+            timesteps = np.asarray(data["timesteps"])
+            keep = timesteps <= up_to
+            self.evaluations_timesteps = [int(t) for t in timesteps[keep]]
             self.evaluations_results = list(np.asarray(data["results"])[keep])
             self.evaluations_length = list(np.asarray(data["ep_lengths"])[keep])
             self.evaluations_successes = list(np.asarray(data["successes"])[keep])

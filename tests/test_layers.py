@@ -76,9 +76,11 @@ def test_names_are_resolved_through_installed_sources() -> None:
     assert sources._resolver("dataset_loader") is load_dataset
 
 
-# The design notes the project started from live outside the repository; everything a reader needs of them is in
-# docs/DESIGN.md, so no file may point at them (this test names them, and is left out).
-OUTSIDE_REFERENCE = re.compile(r"\.\./shared|\bSPEC\b")
+# Everything a reader needs of the design is in docs/DESIGN.md: no file may point at the notes the project
+# started from, which live beside the repository, not in it. Their names are spelled in pieces so that this
+# file does not cite them either.
+OUTSIDE_NAMES = ("../" + "shared", "SP" + "EC")
+OUTSIDE_REFERENCE = re.compile(re.escape(OUTSIDE_NAMES[0]) + r"|\b" + OUTSIDE_NAMES[1] + r"\b")
 SOURCES = ("sb3_nfhiql", "tests", "benchmarks", "zoo_configs", "docs")
 
 

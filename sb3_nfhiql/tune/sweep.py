@@ -100,8 +100,8 @@ def stopped_run(spec: dict[str, Any]) -> Optional[pathlib.Path]:
     from sb3_nfhiql import cli
     from sb3_nfhiql.runs import latest_checkpoint
 
-    wanted = {k: v for k, v in vars(cli.build_parser().parse_args(spec["argv"])).items() if k not in ("func",)}
-    root = pathlib.Path(spec["argv"][spec["argv"].index("-f") + 1]) / spec["algo"]
+    wanted = {k: v for k, v in vars(cli.build_parser().parse_args(spec["argv"])).items() if k != "func"}
+    root = pathlib.Path(wanted["log_folder"]) / spec["algo"]
     for saved in sorted(root.glob(f"{spec['env']}_*/{spec['env']}/args.yml")):
         run_dir = saved.parent.parent
         if (run_dir / f"{spec['env']}.zip").exists() or latest_checkpoint(run_dir) is None:
