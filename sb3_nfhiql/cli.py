@@ -1,6 +1,6 @@
 """``sb3-nfhiql``: train, enjoy (evaluate), generate datasets and plot learning curves, in rl-zoo's layout.
 
-``sb3-nfhiql train`` with no argument is the main job: NF-HIQL on pointmaze-medium-navigate with the CPU entry
+``sb3-nfhiql train`` with no argument is the main job: NF-HIQL on pointmaze-medium-navigate with the main entry
 of ``zoo_configs/nfhiql.yml``, built-in data generated on first use, evaluated on the 5 tasks.
 
 A mistake in the input (a flag, the YAML file, the dataset, a model zip) is reported as one line,
@@ -111,8 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Train an agent from an offline dataset into LOG_FOLDER/ALGO/ENV_N.")
     _add_common(train, "the YAML entry's eval_episodes, else 10")
     train.add_argument("-conf", "--conf-file", default=None, help="YAML hyperparameters (default zoo_configs/ALGO.yml)")
-    train.add_argument("--preset", default=None, help="entry ENV@PRESET of the YAML file (cpu, authors); "
-                       "default: 'cpu' when --env is not given (the main job), else the ENV entry")
+    train.add_argument("--preset", default=None, help="entry ENV@PRESET of the YAML file (cpu, main, authors, "
+                       "cpu-v0.3); default: 'main' when --env is not given (the main job), else the ENV entry")
     train.add_argument("--dataset", default=None,
                        help=f"dataset path or built-in name ({', '.join(BUILTIN_DATASETS)}); default: the YAML "
                        "entry's dataset, else the env's built-in")
@@ -207,7 +207,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     if args.tensorboard_log is not None:
         _check_folder("-tb/--tensorboard-log", args.tensorboard_log)
     env_id = args.env or DEFAULT_ENV
-    preset = args.preset if args.preset is not None else ("cpu" if args.env is None else "reference")
+    preset = args.preset if args.preset is not None else ("main" if args.env is None else "reference")
     algo_cls = get_algo(args.algo)
     resume = None if args.resume_from is None else resume_point("--resume-from", pathlib.Path(args.resume_from),
                                                                 args.algo, env_id)

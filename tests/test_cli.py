@@ -61,6 +61,18 @@ def test_train_writes_zoo_layout_then_enjoy_and_plot(tmp_path, data_dir, capsys)
 
 
 @pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+def test_without_env_train_runs_the_main_entry(algo, tmp_path, data_dir) -> None:
+    """No --env is the main job: pointmaze-medium's ENV@main entry of every shipped file, not ENV@cpu."""
+    logs = tmp_path / "logs"
+    assert main(["train", "--algo", algo, "-n", "2", "--dataset-episodes", "2", "--eval-freq", "0", "--no-final-eval",
+                 "-f", str(logs), "--threads", "1", "--no-progress", "-v", "0", "-params", "batch_size:8",
+                 "compile_losses:False"]) == 0
+    config = yaml.safe_load((logs / algo / f"{ENV}_1" / ENV / "config.yml").read_text())
+    main_entry = read_hyperparams(CONFIGS / f"{algo}.yml", ENV, get_algo(algo), "main").raw
+    assert config["entry"] == f"{ENV}@main" and config["eval_episodes"] == main_entry["eval_episodes"] == 20
+
+
+@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
 def test_every_yaml_entry_builds_a_model(algo, small_point_dataset) -> None:
     path = CONFIGS / f"{algo}.yml"
     if not path.exists():

@@ -1,5 +1,6 @@
 """The shipped YAML files (zoo_configs/*.yml): complete for rl-zoo's plain ``yaml.safe_load``, resolved by
-``read_hyperparams`` exactly as the 0.4.0 files were, and user files written the older way still merged."""
+``read_hyperparams`` exactly as the 0.4.0 files were (save the tuned CPU entries of 0.4.2, listed apart), and user
+files written the older way still merged."""
 
 from __future__ import annotations
 
@@ -124,6 +125,38 @@ def test_expected_table_is_the_old_readers_output() -> None:
     assert _digest() == RESOLUTIONS_SHA256
 
 
+# 0.4.2: the tuned CPU entries of the two hierarchical methods (the best trial of each Optuna study in
+# benchmarks/results/tuning_v0.4/) became ENV@cpu, and the 0.4.0 ones moved, unchanged, to ENV@cpu-v0.3. Every
+# file gained pointmaze-medium's ENV@main (the main job): its ENV@cpu with 20 evaluation episodes per task, and
+# for NF-HIQL 5k steps.
+_TUNED_CPU: dict[str, dict[str, Any]] = {
+    "hiql": {
+        "n_timesteps": 20000, "batch_size": 128, "compile_losses": True, "eval_episodes": 10,
+        "learning_rate": 0.000518, "expectile": 0.75, "high_alpha": 1.96, "low_alpha": 0.75, "subgoal_steps": 40,
+        "policy_kwargs": _hier_kwargs("dict(hidden=(128, 128, 128))").replace("(512, 512, 512)", "(128, 128, 128)"),
+    },
+    "nfhiql": {
+        "n_timesteps": 20000, "batch_size": 256, "compile_losses": True, "eval_episodes": 10,
+        "learning_rate": 0.000346, "expectile": 0.8, "high_alpha": 0.109, "low_alpha": 1.72, "subgoal_steps": 30,
+        "policy_kwargs": "dict(value_hidden=(256, 256, 256), "
+                         "high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727), "
+                         "low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128, 128), noise_std=0.0507))",
+    },
+}
+
+
+def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
+    """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2."""
+    out = expected_resolutions(algo)
+    if algo in _TUNED_CPU:
+        for env in _PRESET_ENVS["cpu"]:
+            out[f"{env}@cpu-v0.3"] = out.pop(f"{env}@cpu")
+            out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
+    main = {"eval_episodes": 20, **({"n_timesteps": 5000} if algo == "nfhiql" else {})}
+    out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
+    return out
+
+
 def _file_keys(algo: str) -> list[str]:
     return list(yaml.safe_load((CONFIGS / f"{algo}.yml").read_text()))
 
@@ -131,7 +164,7 @@ def _file_keys(algo: str) -> list[str]:
 @pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
 def test_shipped_files_resolve_as_before(algo: str) -> None:
     path, cls = CONFIGS / f"{algo}.yml", get_algo(algo)
-    expected = expected_resolutions(algo)
+    expected = shipped_resolutions(algo)
     assert sorted(_file_keys(algo)) == sorted(k for k in expected if k != UNLISTED), "entries added or removed"
     for key, raw in expected.items():
         env_id, _, preset = key.partition("@")

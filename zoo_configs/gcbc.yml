@@ -3,7 +3,7 @@
 # settings, each env entry starts from them (`<<: *default`), and each ENV@PRESET entry starts from its env's
 # entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # Reference entries: OGBench's impls/agents/gcbc.py (3x512 Gaussian actor, batch 1024, uniform trajectory goals).
-# ENV@cpu: sized for a 2-core CPU.
+# ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo gcbc` runs without --env.
 
 default: &default
   n_timesteps: 1000000
@@ -41,13 +41,17 @@ cube-single-play-v0:
 scene-play-v0:
   <<: *default
 
-pointmaze-medium-navigate-v0@cpu:
+pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
   <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
   eval_episodes: 10
   policy_kwargs: "dict(actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+pointmaze-medium-navigate-v0@main:
+  <<: *pointmaze-medium-cpu
+  eval_episodes: 20
 
 pointmaze-large-navigate-v0@cpu:
   <<: *pointmaze-large

@@ -4,7 +4,7 @@
 # entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # Reference entries: OGBench's impls/agents/gciql.py sizes (3x512 MLPs, LayerNorm in critic and value, batch 1024)
 # with the AWR actor of the paper's GCIQL baseline (OGBench's gciql uses expectile 0.9 and a DDPG+BC actor).
-# ENV@cpu: sized for a 2-core CPU.
+# ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo gciql` runs without --env.
 
 default: &default
   n_timesteps: 1000000
@@ -48,13 +48,17 @@ cube-single-play-v0:
 scene-play-v0:
   <<: *default
 
-pointmaze-medium-navigate-v0@cpu:
+pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
   <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
   eval_episodes: 10
   policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+pointmaze-medium-navigate-v0@main:
+  <<: *pointmaze-medium-cpu
+  eval_episodes: 20
 
 pointmaze-large-navigate-v0@cpu:
   <<: *pointmaze-large

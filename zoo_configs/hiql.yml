@@ -3,7 +3,10 @@
 # settings, each env entry starts from them (`<<: *default`) and adds its own, and each ENV@PRESET entry starts
 # from its env's entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # Reference entries: OGBench's impls/agents/hiql.py: Gaussian actors, 3x512 MLPs, fixed std 1.
-# ENV@cpu: the same sizes as nfhiql.yml's CPU entries, so the two compare like for like.
+# ENV@cpu: tuned for a 2-core CPU with the same search and budget as nfhiql.yml's (the best trial of an Optuna
+#   study on pointmaze-medium, benchmarks/results/tuning_v0.4/). ENV@cpu-v0.3: the 0.4.1 entries, with
+#   nfhiql.yml's CPU sizes.
+# ENV@main: what `sb3-nfhiql train --algo hiql` runs without --env: the @cpu entry, 20 episodes per task.
 
 default: &default
   n_timesteps: 1000000
@@ -58,7 +61,37 @@ scene-play-v0:
   <<: *default
   subgoal_steps: 10
 
-pointmaze-medium-navigate-v0@cpu:
+pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
+  <<: *pointmaze-medium
+  n_timesteps: 20000
+  batch_size: 128
+  compile_losses: true
+  eval_episodes: 10
+  learning_rate: 0.000518
+  expectile: 0.75
+  high_alpha: 1.96
+  low_alpha: 0.75
+  subgoal_steps: 40
+  policy_kwargs: "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(hidden=(128, 128, 128)), low_actor_kwargs=dict(hidden=(128, 128, 128)))"
+
+pointmaze-medium-navigate-v0@main:
+  <<: *pointmaze-medium-cpu
+  eval_episodes: 20
+
+pointmaze-large-navigate-v0@cpu:
+  <<: *pointmaze-large
+  n_timesteps: 20000
+  batch_size: 128
+  compile_losses: true
+  eval_episodes: 10
+  learning_rate: 0.000518
+  expectile: 0.75
+  high_alpha: 1.96
+  low_alpha: 0.75
+  subgoal_steps: 40
+  policy_kwargs: "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(hidden=(128, 128, 128)), low_actor_kwargs=dict(hidden=(128, 128, 128)))"
+
+pointmaze-medium-navigate-v0@cpu-v0.3:
   <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
@@ -66,7 +99,7 @@ pointmaze-medium-navigate-v0@cpu:
   eval_episodes: 10
   policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
 
-pointmaze-large-navigate-v0@cpu:
+pointmaze-large-navigate-v0@cpu-v0.3:
   <<: *pointmaze-large
   n_timesteps: 10000
   batch_size: 256

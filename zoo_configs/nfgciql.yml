@@ -3,7 +3,7 @@
 # settings, each env entry starts from them (`<<: *default`), and each ENV@PRESET entry starts from its env's
 # entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # GCIQL's reference entries (gciql.yml) with the paper's flow actor: 4 RealNVP couplings of 2x256.
-# ENV@cpu: sized for a 2-core CPU.
+# ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo nfgciql` runs without --env.
 
 default: &default
   n_timesteps: 1000000
@@ -47,13 +47,17 @@ cube-single-play-v0:
 scene-play-v0:
   <<: *default
 
-pointmaze-medium-navigate-v0@cpu:
+pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
   <<: *pointmaze-medium
   n_timesteps: 10000
   batch_size: 256
   compile_losses: true
   eval_episodes: 10
   policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
+
+pointmaze-medium-navigate-v0@main:
+  <<: *pointmaze-medium-cpu
+  eval_episodes: 20
 
 pointmaze-large-navigate-v0@cpu:
   <<: *pointmaze-large
