@@ -37,6 +37,7 @@ from sb3_nfhiql.cli_checks import (  # noqa: F401 - the command line's public na
     _space_width,
     goal_env_widths,
     check_widths,
+    eval_settings,
     PROG,
     DEFAULT_ENV,
     DEFAULT_ALGO,
@@ -217,11 +218,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     cli_eval_env_kwargs = _kv(args.eval_env_kwargs, "--eval-env-kwargs")
     eval_env_kwargs = {**hp.env_kwargs, **cli_eval_env_kwargs}
     n_timesteps = args.n_timesteps if args.n_timesteps is not None else hp.n_timesteps
-    eval_freq = args.eval_freq if args.eval_freq is not None else max(n_timesteps // 4, 1)
-    eval_episodes = args.eval_episodes if args.eval_episodes is not None else hp.raw.get("eval_episodes", 10)
-    if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
-        raise HyperparamsError(f"{conf}[{hp.entry!r}].eval_episodes: expected an integer >= 1, found {eval_episodes!r}")
-    n_eval_envs = args.n_eval_envs if args.n_eval_envs is not None else min(eval_episodes, 10)
+    eval_freq, eval_episodes, n_eval_envs = eval_settings(args, hp.raw, f"{conf}[{hp.entry!r}]", n_timesteps)
     log_interval = args.log_interval if args.log_interval is not None else max(min(n_timesteps // 20, 5000), 1)
     if args.tensorboard_log is not None:
         require_tensorboard(args.tensorboard_log)

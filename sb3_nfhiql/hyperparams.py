@@ -22,6 +22,7 @@ from sb3_nfhiql.common.save_util import ALLOWED_CLASSES
 # Keys a YAML entry may hold besides the algorithm's constructor arguments.
 RESERVED_KEYS = (
     "n_timesteps", "policy", "policy_kwargs", "env_kwargs", "dataset", "dataset_kwargs", "n_envs", "eval_episodes",
+    "eval_freq",
 )
 # Constructor arguments that the command line owns.
 CLI_OWNED = ("self", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model")

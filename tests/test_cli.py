@@ -72,6 +72,21 @@ def test_without_env_train_runs_the_main_entry(algo, tmp_path, data_dir) -> None
     assert config["entry"] == f"{ENV}@main" and config["eval_episodes"] == main_entry["eval_episodes"] == 20
 
 
+def test_yaml_eval_freq_is_the_default_of_the_flag(tmp_path, data_dir, capsys) -> None:
+    conf = _write(tmp_path, f"{ENV}:\n  n_timesteps: 6\n  policy: MultiInputPolicy\n  batch_size: 8\n  eval_freq: 3\n")
+    base = ["train", "--env", ENV, "-conf", str(conf), "--dataset-episodes", "2", "--eval-episodes", "1",
+            "--eval-env-kwargs", "max_episode_steps:5", "--threads", "1", "--no-progress", "--no-final-eval", "-v", "0",
+            "-params", TINY]
+    assert main([*base, "-f", str(tmp_path / "a")]) == 0
+    assert np.load(tmp_path / "a" / "nfhiql" / f"{ENV}_1" / "evaluations.npz")["timesteps"].tolist() == [3, 6]
+    assert main([*base, "-f", str(tmp_path / "b"), "--eval-freq", "6"]) == 0  # the flag wins
+    assert np.load(tmp_path / "b" / "nfhiql" / f"{ENV}_1" / "evaluations.npz")["timesteps"].tolist() == [6]
+    conf.write_text(conf.read_text().replace("eval_freq: 3", "eval_freq: 2.5"))
+    assert main([*base, "-f", str(tmp_path / "c")]) == 2
+    assert f"conf.yml['{ENV}'].eval_freq: expected an integer, found 2.5" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
 @pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
 def test_every_yaml_entry_builds_a_model(algo, small_point_dataset) -> None:
     path = CONFIGS / f"{algo}.yml"

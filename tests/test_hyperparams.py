@@ -128,7 +128,7 @@ def test_expected_table_is_the_old_readers_output() -> None:
 # 0.4.2: the tuned CPU entries of the two hierarchical methods (the best trial of each Optuna study in
 # benchmarks/results/tuning_v0.4/) became ENV@cpu, and the 0.4.0 ones moved, unchanged, to ENV@cpu-v0.3. Every
 # file gained pointmaze-medium's ENV@main (the main job): its ENV@cpu with 20 evaluation episodes per task, and
-# for NF-HIQL 5k steps.
+# for NF-HIQL 4k steps evaluated every 2k.
 _TUNED_CPU: dict[str, dict[str, Any]] = {
     "hiql": {
         "n_timesteps": 20000, "batch_size": 128, "compile_losses": True, "eval_episodes": 10,
@@ -152,7 +152,7 @@ def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
         for env in _PRESET_ENVS["cpu"]:
             out[f"{env}@cpu-v0.3"] = out.pop(f"{env}@cpu")
             out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
-    main = {"eval_episodes": 20, **({"n_timesteps": 5000} if algo == "nfhiql" else {})}
+    main = {"eval_episodes": 20, **({"n_timesteps": 4000, "eval_freq": 2000} if algo == "nfhiql" else {})}
     out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
     return out
 

@@ -7,8 +7,8 @@
 # conditional RealNVP flows (our defaults: 4 affine couplings of 2x256, chosen in benchmarks/RESULTS.md).
 # ENV@cpu: tuned for a 2-core CPU: the best trial of an Optuna study on pointmaze-medium (20k steps;
 #   benchmarks/results/tuning_v0.4/), used untouched on pointmaze-large. ENV@cpu-v0.3: the 0.4.1 entries.
-# ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry, cut to 5k steps so that data
-#   generation, training and the evaluations fit in about 15 minutes on a 2-core CPU (benchmarks/RESULTS.md).
+# ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry cut to 4k steps and 2 evaluations, so
+#   that data generation, training and the evaluations fit in 15 minutes on a 2-core CPU (benchmarks/RESULTS.md).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 
@@ -80,7 +80,8 @@ pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
 
 pointmaze-medium-navigate-v0@main:
   <<: *pointmaze-medium-cpu
-  n_timesteps: 5000
+  n_timesteps: 4000
+  eval_freq: 2000
   eval_episodes: 20
 
 pointmaze-large-navigate-v0@cpu:

@@ -198,7 +198,8 @@ def optimize(
     :param dataset: dataset path or name (default: the entry's ``dataset``, else the env's built-in dataset)
     :param n_trials: trials this process runs (each process attached to a shared study runs its own)
     :param n_timesteps: gradient steps per trial (default: the entry's ``n_timesteps``)
-    :param eval_freq: evaluate and report every this many steps (default a quarter of the run; <= 0: only at the end)
+    :param eval_freq: evaluate and report every this many steps (default: the entry's ``eval_freq``, else a
+        quarter of the run; <= 0: only at the end)
     :param eval_episodes: episodes per task at each evaluation (default: the entry's ``eval_episodes``, else 10)
     :param storage: RDB URL (``sqlite:///...``, ``postgresql://...``) or journal file (``*.log``) shared by the
         processes of one study (default: ``LOG/optuna/STUDY/journal.log``)
@@ -251,7 +252,7 @@ def optimize(
     hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
     n_timesteps = int(n_timesteps if n_timesteps is not None else hp.n_timesteps)
     _check("n_timesteps", n_timesteps, n_timesteps >= 1, "an integer >= 1")
-    eval_freq = eval_freq if eval_freq is not None else max(n_timesteps // 4, 1)
+    eval_freq = eval_freq if eval_freq is not None else int(hp.raw.get("eval_freq", max(n_timesteps // 4, 1)))
     eval_episodes = eval_episodes if eval_episodes is not None else int(hp.raw.get("eval_episodes", 10))
     _check("eval_episodes", eval_episodes, eval_episodes >= 1, "an integer >= 1")
     env_kwargs = {**hp.env_kwargs, **(eval_env_kwargs or {})}
