@@ -8,8 +8,8 @@ rl-zoo3 has no plugin mechanism and bites an offline algorithm in three places, 
 (docs/DESIGN.md): the YAML entry is resolved with :func:`sb3_nfhiql.hyperparams.read_hyperparams` (our
 ``default`` / ``ENV`` / ``ENV@PRESET`` merge, checked keys) and handed to the zoo as a one-entry file that names
 the dataset; YAML ``env_kwargs`` are forwarded to the evaluation env (the zoo drops them); ``eval_episodes``
-becomes ``--eval-episodes`` and ``eval_freq`` ``--eval-freq``. Success is logged by the zoo's EvalCallback from ``info["is_success"]``, which the
-goal envs report.
+becomes ``--eval-episodes`` and ``eval_freq`` ``--eval-freq``. Success is logged by the zoo's EvalCallback from
+``info["is_success"]``, which the goal envs report.
 
 Our own checks (the YAML entry, ``--algo``, ``--env``) report a mistake in one line,
 ``python -m sb3_nfhiql.zoo: error: ...``, with exit status 2; ``--debug`` (or ``SB3_NFHIQL_DEBUG=1``) shows the
@@ -87,7 +87,8 @@ def prepare_train_argv(argv: list[str], conf_path: Optional[Union[str, os.PathLi
     preset = _flag_value(argv, "--preset") or "reference"
     conf = _flag_value(argv, "-conf", "--conf-file") or str(default_config_path(algo))
     hp = read_hyperparams(conf, env_id, get_algo(algo), preset)
-    entry: dict[str, Any] = {k: v for k, v in hp.raw.items() if k not in ("eval_episodes", "eval_freq", "env_kwargs", "dataset")}
+    cli_keys = ("eval_episodes", "eval_freq", "env_kwargs", "dataset")  # ours, not the zoo's: passed as flags
+    entry: dict[str, Any] = {k: v for k, v in hp.raw.items() if k not in cli_keys}
     entry["dataset"] = hp.dataset or env_id
     entry.setdefault("n_envs", 1)  # offline: eval and save frequencies are divided by n_envs
     if hp.env_kwargs:

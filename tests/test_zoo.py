@@ -41,6 +41,16 @@ def test_yaml_env_kwargs_reach_the_eval_env(tiny_conf, tmp_path) -> None:
     assert argv[argv.index("-conf") + 1] == str(entry) and list(yaml.safe_load(entry.read_text())) == [ENV]
 
 
+def test_yaml_eval_freq_becomes_the_zoo_flag_unless_given(tiny_conf, tmp_path) -> None:
+    tiny_conf.write_text(tiny_conf.read_text() + "  eval_freq: 20\n")
+    entry = tmp_path / "entry.yml"
+    argv = prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf)], entry)
+    assert argv[argv.index("--eval-freq") + 1] == "20"
+    assert "eval_freq" not in yaml.safe_load(entry.read_text())[ENV]  # the zoo would pass it to the constructor
+    argv = prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf), "--eval-freq", "7"], entry)
+    assert argv.count("--eval-freq") == 1 and argv[argv.index("--eval-freq") + 1] == "7"
+
+
 def test_zoo_train_then_load_and_enjoy(tiny_conf, tmp_path, capsys, monkeypatch) -> None:
     logs = tmp_path / "logs"
     temp = tmp_path / "temp"
