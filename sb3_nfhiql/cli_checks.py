@@ -114,17 +114,12 @@ def eval_settings(args: argparse.Namespace, raw: dict[str, Any], where: str, n_t
     :param raw: the resolved YAML entry, whose ``eval_freq`` and ``eval_episodes`` are defaults for the flags
     :param where: ``file[entry]``, named in the error of a bad YAML value
     """
-    from sb3_nfhiql.hyperparams import HyperparamsError
+    from sb3_nfhiql.hyperparams import default_eval_freq, entry_int
 
-    def yaml_int(key: str, default: int, minimum: Optional[int]) -> int:
-        value = raw.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
-            expected = "an integer" + (f" >= {minimum}" if minimum is not None else "")
-            raise HyperparamsError(f"{where}.{key}: expected {expected}, found {value!r}")
-        return value
-
-    eval_freq = args.eval_freq if args.eval_freq is not None else yaml_int("eval_freq", max(n_timesteps // 4, 1), None)
-    eval_episodes = args.eval_episodes if args.eval_episodes is not None else yaml_int("eval_episodes", 10, 1)
+    eval_freq = args.eval_freq if args.eval_freq is not None else default_eval_freq(raw, n_timesteps, where)
+    eval_episodes = args.eval_episodes
+    if eval_episodes is None:
+        eval_episodes = entry_int(raw, "eval_episodes", 10, where, minimum=1)
     n_eval_envs = args.n_eval_envs if args.n_eval_envs is not None else min(eval_episodes, 10)
     return eval_freq, eval_episodes, n_eval_envs
 

@@ -146,6 +146,32 @@ def constructor_keys(algo_cls: type) -> set[str]:
     return {name for name in inspect.signature(algo_cls.__init__).parameters if name not in CLI_OWNED}
 
 
+def entry_int(raw: dict[str, Any], key: str, default: int, where: str, minimum: Optional[int] = None) -> int:
+    """The integer ``raw[key]`` of a resolved entry (``eval_freq``, ``eval_episodes``), else ``default``.
+
+    :param raw: the resolved entry (:attr:`Hyperparams.raw`)
+    :param key: the reserved key
+    :param default: its value when the entry does not set it
+    :param where: ``file[entry]``, named in the error of a value that is not an integer (>= ``minimum``)
+    :param minimum: the smallest value allowed, if any
+    """
+    value = raw.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
+        expected = "an integer" + (f" >= {minimum}" if minimum is not None else "")
+        raise HyperparamsError(f"{where}.{key}: expected {expected}, found {value!r}")
+    return value
+
+
+def default_eval_freq(raw: dict[str, Any], n_timesteps: int, where: str) -> int:
+    """The evaluation period when no flag sets it: the entry's ``eval_freq``, else a quarter of the run.
+
+    :param raw: the resolved entry
+    :param n_timesteps: the run's gradient steps
+    :param where: ``file[entry]``, named in the error of a bad value
+    """
+    return entry_int(raw, "eval_freq", max(n_timesteps // 4, 1), where)
+
+
 def is_complete_entry(value: Any) -> bool:
     """Whether a YAML entry holds what rl-zoo needs to run it (``n_timesteps`` and ``policy``) on its own.
 

@@ -323,6 +323,19 @@ def test_sweep_skips_finished_runs_and_records_failures(tiny, local_ray) -> None
     assert len(lines) == 7 + 2 and {r["algo"] for r in lines[7:]} == {"gcbc"}  # only the failed ones again
 
 
+def test_sweep_checkpoints_at_the_entrys_eval_freq(tiny, tmp_path) -> None:
+    from sb3_nfhiql.tune.sweep import plan_runs
+
+    conf = tmp_path / "nfhiql.yml"
+    conf.write_text(_entry(tiny["data"], "nfhiql", eval_freq=5))
+    kwargs = dict(preset="reference", n_timesteps=12, eval_episodes=1, dataset=None, dataset_episodes=None,
+                  data_dir=None, conf_file=str(conf), log_folder=tmp_path, threads=1, device="cpu", params=None)
+    (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=None, **kwargs)
+    assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "5"  # where train evaluates: the entry's
+    (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=4, **kwargs)
+    assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "4"
+
+
 def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None:
     import torch as th
 

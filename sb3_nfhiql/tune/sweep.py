@@ -194,7 +194,7 @@ def plan_runs(
     """
     from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.datasets import BUILTIN_DATASETS
-    from sb3_nfhiql.hyperparams import parse_overrides, read_hyperparams
+    from sb3_nfhiql.hyperparams import default_eval_freq, parse_overrides, read_hyperparams
 
     for name, values in (("algos", algos), ("envs", envs), ("fractions", fractions), ("seeds", seeds)):
         _check(name, values, len(values) > 0, "at least one value")
@@ -225,8 +225,9 @@ def plan_runs(
                     "-conf", str(conf.resolve())]
             if float(fraction) != 1.0:
                 argv += ["--dataset-fraction", repr(float(fraction))]
-            steps = n_timesteps or hp.n_timesteps
-            argv += ["--save-freq", str(save_freq or eval_freq or max(steps // 4, 1))]
+            where = f"{conf}[{hp.entry!r}]"
+            train_eval_freq = eval_freq or default_eval_freq(hp.raw, n_timesteps or hp.n_timesteps, where)
+            argv += ["--save-freq", str(save_freq or train_eval_freq)]
             for flag, value in (("--dataset", source),
                                 ("--dataset-episodes", dataset_episodes), ("-n", n_timesteps),
                                 ("--eval-freq", eval_freq), ("--eval-episodes", eval_episodes)):
