@@ -133,7 +133,8 @@ _TUNED_CPU: dict[str, dict[str, Any]] = {
     "hiql": {
         "n_timesteps": 20000, "batch_size": 128, "compile_losses": True, "eval_episodes": 10,
         "learning_rate": 0.000518, "expectile": 0.75, "high_alpha": 1.96, "low_alpha": 0.75, "subgoal_steps": 40,
-        "policy_kwargs": _hier_kwargs("dict(hidden=(128, 128, 128))").replace("(512, 512, 512)", "(128, 128, 128)"),
+        "policy_kwargs": "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(hidden=(128, 128, 128)), "
+                         "low_actor_kwargs=dict(hidden=(128, 128, 128)))",
     },
     "nfhiql": {
         "n_timesteps": 20000, "batch_size": 256, "compile_losses": True, "eval_episodes": 10,
