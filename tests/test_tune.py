@@ -334,6 +334,9 @@ def test_sweep_checkpoints_at_the_entrys_eval_freq(tiny, tmp_path) -> None:
     assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "5"  # where train evaluates: the entry's
     (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=4, **kwargs)
     assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "4"
+    for never in (0, -1):  # no evaluation: the checkpoints fall at each quarter, so the run can still resume
+        (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=never, **kwargs)
+        assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "3"
 
 
 def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None:
@@ -357,3 +360,22 @@ def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None
     assert resumed.num_timesteps == 4
     for (name, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
         assert th.equal(a, b), name
+
+
+def test_sweep_num_cpus_reaches_the_embedded_ray_and_is_checked(tiny, tmp_path, monkeypatch) -> None:
+    from sb3_nfhiql.tune import sweep as sweep_module
+
+    seen = {}
+    monkeypatch.setattr(sweep_module, "sweep", lambda *a, **kw: seen.update(kw) or [])
+    parser = argparse.ArgumentParser()
+    sweep_module.add_parser(parser.add_subparsers())
+    sweep_module.run(parser.parse_args(["sweep", "--num-cpus", "1"]))
+    assert seen["num_cpus"] == 1  # the flag is not dropped on the way
+    monkeypatch.undo()
+    common = dict(preset="reference", n_timesteps=4, conf_file=str(tiny["conf"]), log_folder=str(tmp_path))
+    # Each refused before any run starts: a task wanting 2 CPUs of a 1-CPU Ray would wait forever.
+    with pytest.raises(ValueError, match=r"num_cpus: expected >= cpus_per_run \(2\), found 1"):
+        sweep(["nfhiql"], [ENV], [1.0], [0], num_cpus=1, cpus_per_run=2, **common)
+    with pytest.raises(ValueError, match=r"num_cpus: expected None when joining a cluster \(address\), found 2"):
+        sweep(["nfhiql"], [ENV], [1.0], [0], num_cpus=2, address="auto", **common)
+    assert not (tmp_path / RUNS_FILE).exists()

@@ -226,8 +226,11 @@ def plan_runs(
             if float(fraction) != 1.0:
                 argv += ["--dataset-fraction", repr(float(fraction))]
             where = f"{conf}[{hp.entry!r}]"
-            train_eval_freq = eval_freq or default_eval_freq(hp.raw, n_timesteps or hp.n_timesteps, where)
-            argv += ["--save-freq", str(save_freq or train_eval_freq)]
+            run_steps = n_timesteps or hp.n_timesteps
+            train_eval_freq = eval_freq if eval_freq is not None else default_eval_freq(hp.raw, run_steps, where)
+            # A run that never evaluates (period <= 0) still checkpoints, or a stopped one could not resume.
+            period = save_freq or (train_eval_freq if train_eval_freq > 0 else max(run_steps // 4, 1))
+            argv += ["--save-freq", str(period)]
             for flag, value in (("--dataset", source),
                                 ("--dataset-episodes", dataset_episodes), ("-n", n_timesteps),
                                 ("--eval-freq", eval_freq), ("--eval-episodes", eval_episodes)):
@@ -295,13 +298,16 @@ def sweep(
     :param num_cpus: CPUs of the embedded Ray (default: all of this machine's)
     :param params: ``key:value`` overrides of every entry, as ``-params``
     :param verbose: 0 silent, 1 one line per finished run
-    :param save_freq: checkpoint every this many steps, which a stopped run resumes from (default: ``eval_freq``,
-        else a quarter of the run)
+    :param save_freq: checkpoint every this many steps, which a stopped run resumes from (default: ``eval_freq``
+        when it is > 0, else a quarter of the run)
     """
     _check("save_freq", save_freq, save_freq is None or save_freq >= 1, "None or an integer >= 1")
     _check("cpus_per_run", cpus_per_run, cpus_per_run > 0, "a number > 0")
     _check("gpus_per_run", gpus_per_run, gpus_per_run >= 0, "a number >= 0")
     _check("num_cpus", num_cpus, num_cpus is None or num_cpus >= 1, "None or an integer >= 1")
+    # Ray would queue a task wanting more CPUs than it has forever, and a cluster's size is set by `ray start`.
+    _check("num_cpus", num_cpus, num_cpus is None or num_cpus >= cpus_per_run, f">= cpus_per_run ({cpus_per_run})")
+    _check("num_cpus", num_cpus, num_cpus is None or address is None, "None when joining a cluster (address)")
     device = device or ("cuda" if gpus_per_run > 0 else "cpu")
     # Ray hides every GPU (CUDA_VISIBLE_DEVICES="") from a task that reserves none.
     _check("device", device, device != "cuda" or gpus_per_run > 0, "cpu or auto with gpus_per_run=0 (cuda needs > 0)")
@@ -410,6 +416,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="Ray cluster to join: auto, HEAD:6379, ray://HEAD:10001 "
                    "(default: Ray embedded on this machine)")
     p.add_argument("--cpus-per-run", type=float, default=1, help="CPUs per run, also its torch threads")
+    p.add_argument("--num-cpus", type=int, default=None,
+                   help="CPUs the embedded Ray may use, which caps the runs at once (default: all of this machine's)")
     p.add_argument("--gpus-per-run", type=float, default=0, help="GPUs per run (0.5: two runs per GPU)")
     p.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"],
                    help="torch device (default: cuda with --gpus-per-run > 0, else cpu)")
@@ -430,7 +438,8 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
             eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, dataset=args.dataset, address=args.address,
             cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, log_folder=args.log_folder,
             conf_file=args.conf_file, dataset_episodes=args.dataset_episodes, data_dir=args.data_dir,
-            device=args.device, params=args.hyperparams, verbose=args.verbose, save_freq=args.save_freq,
+            device=args.device, num_cpus=args.num_cpus, params=args.hyperparams, verbose=args.verbose,
+            save_freq=args.save_freq,
         )
     except MissingEngineError as exc:
         raise SystemExit(f"sb3-nfhiql sweep: {exc}") from None
