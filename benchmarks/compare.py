@@ -59,6 +59,32 @@ def report_rows(out: pathlib.Path) -> list[dict[str, Any]]:
     return rows
 
 
+def unfinished_runs(out: pathlib.Path, finished: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Run folders ``out/ALGO/ENV_N`` with evaluations but no finished row: a stopped or still running study's
+    progress, which its next run resumes from the latest checkpoint.
+
+    :param out: the comparison's folder
+    :param finished: :func:`report_rows`
+    """
+    import numpy as np
+    import yaml
+
+    done = {str(pathlib.Path(r["run_dir"]).resolve()) for r in finished if r.get("run_dir")}
+    runs = []
+    for evals in sorted(out.glob("*/*/evaluations.npz")):
+        run_dir = evals.parent
+        args_files = sorted(run_dir.glob("*/args.yml"))
+        if str(run_dir.resolve()) in done or not args_files:
+            continue
+        args = yaml.safe_load(args_files[0].read_text())
+        with np.load(evals) as data:
+            tasks = np.asarray(data["task_successes"], float)
+            runs.append({"algo": args["algo"], "task": args["env"], "fraction": args.get("dataset_fraction") or 1.0,
+                         "seed": args["seed"], "n_timesteps": args.get("n_timesteps"), "run_dir": str(run_dir),
+                         "timesteps": [int(t) for t in data["timesteps"]], "success": tasks.mean(axis=1).tolist()})
+    return runs
+
+
 def bootstrap_interval(samples: list[list[float]], statistic: Any, n: int = 10_000, seed: int = 0,
                        level: float = 0.95) -> tuple[float, float]:
     """Percentile bootstrap interval of ``statistic(*resampled)``: each list of ``samples`` is resampled with
@@ -146,6 +172,27 @@ def report(out: pathlib.Path) -> str:
                 diff = _drop_difference(*map(np.asarray, groups))
                 lo, hi = bootstrap_interval(groups, _drop_difference)
                 lines.append(f"| {task} | {float(diff):+.1f} [{lo:+.1f}, {hi:+.1f}] |")
+    lines.append("\n**Per task** (success %, mean over seeds of each run's last three evaluations; "
+                 "tasks 1-5 of each env)\n")
+    lines.append("| task | algorithm | fraction | seeds | per task |")
+    lines.append("|---|---|---|---|---|")
+    for task, algo, fraction in itertools.product(tasks, algos, fractions):
+        runs = [r for r in rows if (r["algo"], r["task"], r["fraction"]) == (algo, task, fraction)
+                and r.get("task_success_curve")]
+        if runs:
+            per_task = np.mean([np.mean(r["task_success_curve"][-3:], axis=0) for r in runs], axis=0)
+            lines.append(f"| {task} | {algo.upper()} | {int(100 * fraction)}% | {len(runs)} | "
+                         + "/".join(f"{100 * v:.0f}" for v in per_task) + " |")
+    unfinished = unfinished_runs(out, rows)
+    if unfinished:
+        lines.append("\n**Not finished** (left out above; a re-run of the sweep resumes each from its latest "
+                     "checkpoint)\n")
+        lines.append("| task | algorithm | fraction | seed | steps so far | success so far (%) |")
+        lines.append("|---|---|---|---|---|---|")
+        for r in unfinished:
+            curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" for t, v in zip(r["timesteps"], r["success"]))
+            lines.append(f"| {r['task']} | {r['algo'].upper()} | {int(100 * r['fraction'])}% | {r['seed']} | "
+                         f"{r['timesteps'][-1] if r['timesteps'] else 0} of {r['n_timesteps']} | {curve} |")
     table = "\n".join(lines)
     (out / "table.md").write_text(table + "\n")
 

@@ -57,6 +57,29 @@ def test_report_reads_the_sweep_rows(tmp_path) -> None:
     assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2: 60, 90) | 20.0 ± 0.0 (n=1: 20) |" in table
 
 
+def test_report_per_task_and_unfinished_runs(tmp_path) -> None:
+    """The per-task table (the far tasks are the question), and a stopped study's runs listed with their progress."""
+    import numpy as np
+    import yaml
+
+    curve = [[1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.5, 0.0, 0.2, 0.0], [1.0, 1.0, 0.3, 0.4, 0.0], [1.0, 1.0, 0.6, 0.0, 0.0]]
+    row = dict(algo="hiql", env="pointmaze-medium-navigate-v0", fraction=1.0, seed=0, status="ok",
+               timesteps=[1, 2, 3, 4], success=[float(np.mean(c)) for c in curve], task_success_curve=curve,
+               run_dir=str(tmp_path / "hiql" / "ENV_1"))
+    (tmp_path / "runs.jsonl").write_text(json.dumps(row))
+    for run, seed, fraction in (("ENV_1", 0, None), ("ENV_2", 1, 0.5)):  # ENV_1 finished, ENV_2 stopped at step 2
+        (tmp_path / "hiql" / run / "ENV").mkdir(parents=True)
+        (tmp_path / "hiql" / run / "ENV" / "args.yml").write_text(yaml.safe_dump(dict(
+            algo="hiql", env="pointmaze-medium-navigate-v0", seed=seed, dataset_fraction=fraction, n_timesteps=4)))
+        np.savez(tmp_path / "hiql" / run / "evaluations.npz", timesteps=[2000, 4000][:1 + (run == "ENV_1")],
+                 task_successes=[[1.0, 0.2, 0.0, 0.0, 0.0], [1, 1, 1, 1, 1]][:1 + (run == "ENV_1")])
+    table = report(tmp_path)
+    # Last three evaluations per task: task 3 (0 + 0.3 + 0.6) / 3, task 4 (0.2 + 0.4 + 0) / 3.
+    assert "| pointmaze-medium-navigate-v0 | HIQL | 100% | 1 | 100/83/30/20/0 |" in table
+    assert "| pointmaze-medium-navigate-v0 | HIQL | 50% | 1 | 2000 of 4 | 2k: 24 |" in table
+    assert table.count("| HIQL | 50% |") == 1 and "| HIQL | 100% | 0 |" not in table  # the finished one is not again
+
+
 def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:
     """benchmarks/gpu_check.py is the one prepared device script: here it must at least run end to end."""
     import gpu_check
