@@ -379,3 +379,13 @@ def test_sweep_num_cpus_reaches_the_embedded_ray_and_is_checked(tiny, tmp_path, 
     with pytest.raises(ValueError, match=r"num_cpus: expected None when joining a cluster \(address\), found 2"):
         sweep(["nfhiql"], [ENV], [1.0], [0], num_cpus=2, address="auto", **common)
     assert not (tmp_path / RUNS_FILE).exists()
+
+
+def test_optimize_reads_the_entrys_eval_episodes_as_train_does(tiny, tmp_path) -> None:
+    from sb3_nfhiql.hyperparams import HyperparamsError
+
+    conf = tmp_path / "gcbc.yml"
+    conf.write_text(_entry(tiny["data"], "gcbc", eval_episodes=2.5))  # once truncated to 2 without a word
+    with pytest.raises(HyperparamsError, match=r"gcbc.yml\[.*\]\.eval_episodes: expected an integer >= 1, found 2.5"):
+        optimize("gcbc", ENV, n_trials=1, n_timesteps=2, log_folder=str(tmp_path), conf_file=str(conf), device="cpu")
+    assert not (tmp_path / "optuna").exists()  # refused before the study is made
