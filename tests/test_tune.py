@@ -389,3 +389,23 @@ def test_optimize_reads_the_entrys_eval_episodes_as_train_does(tiny, tmp_path) -
     with pytest.raises(HyperparamsError, match=r"gcbc.yml\[.*\]\.eval_episodes: expected an integer >= 1, found 2.5"):
         optimize("gcbc", ENV, n_trials=1, n_timesteps=2, log_folder=str(tmp_path), conf_file=str(conf), device="cpu")
     assert not (tmp_path / "optuna").exists()  # refused before the study is made
+
+
+def test_a_sweep_runs_log_can_be_followed_while_it_trains(tiny, tmp_path, monkeypatch) -> None:
+    from sb3_nfhiql import cli
+    from sb3_nfhiql.tune.sweep import plan_runs, run_one
+
+    (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], preset="reference", n_timesteps=4, eval_freq=2,
+                           eval_episodes=1, dataset=None, dataset_episodes=None, data_dir=None,
+                           conf_file=str(tiny["conf"]), log_folder=tmp_path, threads=1, device="cpu", params=None)
+    seen = []
+
+    def train(args):  # what `tail -f` on the log shows while training is under way
+        print("| n_updates | 2500 |")
+        seen.append(pathlib.Path(spec["log"]).read_text())
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(cli, "train", train)
+    row = run_one(spec)
+    assert row["status"] == "failed" and "stop here" in row["error"]
+    assert "| n_updates | 2500 |" in seen[0]  # on disk at once, not when a block of output fills

@@ -125,7 +125,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     log.parent.mkdir(parents=True, exist_ok=True)
     run_dir: Optional[pathlib.Path] = None
     try:
-        with open(log, "a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        # Line-buffered, so that `tail -f` on a run's log follows it (an NF-HIQL run fills a block in ~30 min).
+        with open(log, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
             from sb3_nfhiql import cli
 
             argv = list(spec["argv"])
