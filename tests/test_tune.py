@@ -158,18 +158,22 @@ def test_zoo_samplers_are_registered_and_convert_back() -> None:
     assert hyperparams_opt.HYPERPARAMS_CONVERTER["nfhiql"](trial.params) == sampled
 
 
-def test_a_missing_engine_names_the_extra(tiny, tmp_path, monkeypatch) -> None:
+def test_a_missing_engine_names_the_extra(tiny, tmp_path, monkeypatch, capsys) -> None:
     with pytest.raises(MissingEngineError, match=r'pip install "sb3-nfhiql\[sweep\]"'):
         require("sb3_nfhiql_no_such_engine")
     from sb3_nfhiql.tune import sweep as sweep_module
 
+    from sb3_nfhiql import cli
+
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails
-    parser = argparse.ArgumentParser()
-    sweep_module.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["sweep", "--algos", "nfhiql", "--envs", ENV, "-conf", str(tiny["conf"]),
-                              "--preset", "reference", "-f", str(tmp_path)])
-    with pytest.raises(SystemExit, match=r'sb3-nfhiql sweep: .*ray.*pip install "sb3-nfhiql\[sweep\]"'):
-        sweep_module.run(args)
+    flags = ["--algos", "nfhiql", "--envs", ENV, "-conf", str(tiny["conf"]), "--preset", "reference",
+             "-f", str(tmp_path)]
+    # Like any input error of the command line: one line on stderr, exit status 2, no traceback.
+    for main, prog in ((lambda: cli.main(["sweep", *flags]), "sb3-nfhiql"),
+                       (lambda: sweep_module.main(flags), "python -m sb3_nfhiql.tune.sweep")):
+        assert main() == 2
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert line.startswith(f"{prog}: error: ") and 'pip install "sb3-nfhiql[sweep]"' in line, line
 
 
 # ---- optuna ------------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ import warnings
 from typing import Any, Optional, Sequence
 
 from sb3_nfhiql.evaluation import GoalEvalCallback
-from sb3_nfhiql.tune.engines import MissingEngineError, is_journal_path, journal_storage, require
+from sb3_nfhiql.tune.engines import is_journal_path, journal_storage, require
 from sb3_nfhiql.tune.spaces import SPACES, get_space, merge_hyperparams
 
 SAMPLERS = ("tpe", "random")
@@ -419,7 +419,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> Any:
-    """``sb3-nfhiql optimize``: :func:`optimize` from parsed flags; a missing Optuna is one line on stderr.
+    """``sb3-nfhiql optimize``: :func:`optimize` from parsed flags (a missing Optuna raises MissingEngineError, which
+    the command line reports in one line with exit status 2, like every input error).
 
     :param args: the parsed flags
     """
@@ -427,19 +428,16 @@ def run(args: argparse.Namespace) -> Any:
     from sb3_nfhiql.tune.flags import DEFAULT_ENV
 
     preset = args.preset if args.preset is not None else ("cpu" if args.env is None else "reference")
-    try:
-        return optimize(
-            args.algo, args.env or DEFAULT_ENV, dataset=args.dataset, n_trials=args.n_trials,
-            n_timesteps=args.n_timesteps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
-            storage=args.storage, study_name=args.study_name, sampler=args.sampler, pruner=args.pruner,
-            n_jobs=args.n_jobs, log_folder=args.log_folder, conf_file=args.conf_file, preset=preset, seed=args.seed,
-            threads=args.threads, max_total_trials=args.max_total_trials, dataset_fraction=args.dataset_fraction,
-            overrides=parse_overrides(args.hyperparams), device=args.device or "auto", n_eval_envs=args.n_eval_envs,
-            eval_env_kwargs=parse_overrides(args.eval_env_kwargs), verbose=args.verbose,
-            space=args.space,
-        )
-    except MissingEngineError as exc:
-        raise SystemExit(f"sb3-nfhiql optimize: {exc}") from None
+    return optimize(
+        args.algo, args.env or DEFAULT_ENV, dataset=args.dataset, n_trials=args.n_trials,
+        n_timesteps=args.n_timesteps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+        storage=args.storage, study_name=args.study_name, sampler=args.sampler, pruner=args.pruner,
+        n_jobs=args.n_jobs, log_folder=args.log_folder, conf_file=args.conf_file, preset=preset, seed=args.seed,
+        threads=args.threads, max_total_trials=args.max_total_trials, dataset_fraction=args.dataset_fraction,
+        overrides=parse_overrides(args.hyperparams), device=args.device or "auto", n_eval_envs=args.n_eval_envs,
+        eval_env_kwargs=parse_overrides(args.eval_env_kwargs), verbose=args.verbose,
+        space=args.space,
+    )
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -31,7 +31,7 @@ import traceback
 from collections.abc import Sequence
 from typing import Any, Optional
 
-from sb3_nfhiql.tune.engines import MissingEngineError, require
+from sb3_nfhiql.tune.engines import require
 
 RUNS_FILE = "runs.jsonl"
 LOGS_DIR = "sweep_logs"
@@ -429,21 +429,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
-    """``sb3-nfhiql sweep``: :func:`sweep` from parsed flags; a missing Ray is one line on stderr.
+    """``sb3-nfhiql sweep``: :func:`sweep` from parsed flags (a missing Ray raises MissingEngineError, which the
+    command line reports in one line with exit status 2, like every input error).
 
     :param args: the parsed flags
     """
-    try:
-        return sweep(
-            args.algos, args.envs, args.fractions, args.seeds, preset=args.preset, n_timesteps=args.n_timesteps,
-            eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, dataset=args.dataset, address=args.address,
-            cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, log_folder=args.log_folder,
-            conf_file=args.conf_file, dataset_episodes=args.dataset_episodes, data_dir=args.data_dir,
-            device=args.device, num_cpus=args.num_cpus, params=args.hyperparams, verbose=args.verbose,
-            save_freq=args.save_freq,
-        )
-    except MissingEngineError as exc:
-        raise SystemExit(f"sb3-nfhiql sweep: {exc}") from None
+    return sweep(
+        args.algos, args.envs, args.fractions, args.seeds, preset=args.preset, n_timesteps=args.n_timesteps,
+        eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, dataset=args.dataset, address=args.address,
+        cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, log_folder=args.log_folder,
+        conf_file=args.conf_file, dataset_episodes=args.dataset_episodes, data_dir=args.data_dir,
+        device=args.device, num_cpus=args.num_cpus, params=args.hyperparams, verbose=args.verbose,
+        save_freq=args.save_freq,
+    )
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
