@@ -58,6 +58,7 @@ from sb3_nfhiql.runs import (  # noqa: F401
     plot_runs,
     _plain,
     _run_config,
+    with_resumed_flags,
 )
 
 # ---- parser ------------------------------------------------------------------------------------------------
@@ -108,8 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_debug(parser, False)
     sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot,optimize,sweep}")
 
-    train = sub.add_parser("train", help="train an agent from an offline dataset", formatter_class=_HelpFormatter,
-                           description="Train an agent from an offline dataset into LOG_FOLDER/ALGO/ENV_N.")
+    train = parser.train_parser = sub.add_parser(  # type: ignore[attr-defined]
+        "train", help="train an agent from an offline dataset", formatter_class=_HelpFormatter,
+        description="Train an agent from an offline dataset into LOG_FOLDER/ALGO/ENV_N.")
     _add_common(train, "the YAML entry's eval_episodes, else 10")
     train.add_argument("-conf", "--conf-file", default=None, help="YAML hyperparameters (default zoo_configs/ALGO.yml)")
     train.add_argument("--preset", default=None, help="entry ENV@PRESET of the YAML file (cpu, main, authors, "
@@ -124,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="evaluate every N gradient steps (<= 0: never; default: a quarter of the run)")
     train.add_argument("--save-freq", type=int, default=-1, help="checkpoint every N gradient steps (<= 0: never)")
     train.add_argument("--resume-from", default=None, metavar="RUN_DIR", help="continue that run folder from its "
-                       "latest rl_model_N_steps.zip to -n steps (the checkpoint's hyperparameters)")
+                       "latest rl_model_N_steps.zip to -n steps, with the flags it was started with unless given again")
     train.add_argument("--log-interval", type=int, default=None,
                        help="gradient steps between log lines (default: a twentieth of the run, at most 5000)")
     train.add_argument("-tb", "--tensorboard-log", default=None,
@@ -489,7 +491,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         argv.append("train")  # the main job
     args = parser.parse_args(argv)
     quiet_third_party_notices()
-    result = run_reporting_errors(lambda: _dispatch(parser, args), PROG, debug_requested(args.debug))
+    result = run_reporting_errors(lambda: _dispatch(parser, with_resumed_flags(args, argv, parser)), PROG,
+                                  debug_requested(args.debug))
     return int(result)
 
 

@@ -86,6 +86,38 @@ def resume_point(flag: str, run_dir: pathlib.Path, algo: str, env_id: str) -> tu
     return point
 
 
+def with_resumed_flags(args: argparse.Namespace, argv: Sequence[str], parser: Any) -> argparse.Namespace:
+    """``train --resume-from RUN_DIR`` continues the run as it was started: every flag that ``argv`` does not give
+    is taken from the run's saved ``args.yml``. The given ones are kept, and checked against the run as before
+    (``-n`` may extend it; another algorithm or hyperparameters are refused).
+
+    :param args: the parsed command line (returned as it is for any other command)
+    :param argv: the command line it was parsed from
+    :param parser: the ``sb3-nfhiql`` parser, whose ``train_parser`` is ``train``'s
+    """
+    if getattr(args, "command", None) != "train" or args.resume_from is None:
+        return args
+    import yaml
+
+    # argparse fills in a default only where the namespace lacks the name: what keeps the mark was not given.
+    unset = object()
+    probe = argparse.Namespace(**{k: unset for k in vars(args)})
+    parser.train_parser.parse_args(list(argv)[list(argv).index("train") + 1:], namespace=probe)
+    given = {k for k, v in vars(probe).items() if v is not unset}
+    run_dir = pathlib.Path(args.resume_from)
+    saved = sorted(run_dir.glob(f"{args.env}/args.yml" if "env" in given else "*/args.yml"))
+    if len(saved) > 1:
+        found = [p.parent.name for p in saved]
+        raise ValueError(f"--resume-from: expected one env's run in {run_dir} (or --env ENV), found {found}")
+    if not saved:
+        return args  # resume_point names what is missing
+    merged = dict(vars(args))
+    for key, value in (yaml.safe_load(saved[0].read_text()) or {}).items():
+        if key in merged and key not in given and key not in ("command", "resume_from", "debug"):
+            merged[key] = value
+    return argparse.Namespace(**merged)
+
+
 # What may change between a run and its resumption: its length and how it reports.
 RESUMABLE_CHANGES = ("n_timesteps", "log_interval", "set_by_cli", "tensorboard_log")
 

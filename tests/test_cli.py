@@ -180,6 +180,37 @@ def test_resume_from_continues_a_run_as_if_it_never_stopped(tmp_path, data_dir) 
     assert (run / "rl_model_20_steps.zip").exists()
 
 
+def test_resume_from_alone_takes_the_runs_own_flags(tmp_path, data_dir, capsys) -> None:
+    import torch as th
+
+    flags = ["--algo", "nfhiql", "--env", ENV, "-n", "20", "--dataset-episodes", "3", "--eval-freq", "10",
+             "--eval-episodes", "1", "--save-freq", "10", "--eval-env-kwargs", "max_episode_steps:5", "--threads", "1",
+             "--no-progress", "--no-final-eval", "-params", "batch_size:32", TINY]
+    assert main(["train", *flags, "-f", str(tmp_path / "straight")]) == 0
+    assert main(["train", *flags, "-f", str(tmp_path / "stopped")]) == 0
+    run = tmp_path / "stopped" / "nfhiql" / f"{ENV}_1"
+    (run / f"{ENV}.zip").unlink(), (run / "rl_model_20_steps.zip").unlink()  # as if killed after step 10
+    capsys.readouterr()
+    assert main(["train", "--resume-from", str(run)]) == 0  # not one of the run's flags repeated
+    assert f"Resuming {run / 'rl_model_10_steps.zip'} at step 10" in capsys.readouterr().out
+    a, b = (get_algo("nfhiql").load(r / f"{ENV}.zip", device="cpu")
+            for r in (tmp_path / "straight" / "nfhiql" / f"{ENV}_1", run))
+    assert b.num_timesteps == 20 and b.batch_size == 32
+    for (name, pa), pb in zip(a.policy.state_dict().items(), b.policy.state_dict().values()):
+        assert th.equal(pa, pb), name
+    # A flag given again wins over the saved one: -n extends the run; another algorithm is still refused.
+    assert main(["train", "--resume-from", str(run), "-n", "30"]) == 0
+    assert get_algo("nfhiql").load(run / f"{ENV}.zip", device="cpu").num_timesteps == 30
+    capsys.readouterr()
+    assert main(["train", "--resume-from", str(run), "--algo", "hiql"]) == 2
+    assert "--resume-from: expected a run of --algo 'hiql', found a run of 'nfhiql'" in capsys.readouterr().err
+    (run / "other-env").mkdir(), (run / "other-env" / "args.yml").write_text("algo: nfhiql\n")
+    assert main(["train", "--resume-from", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert f"expected one env's run in {run} (or --env ENV), found ['other-env', '{ENV}']" in err, err
+    assert main(["train", "--resume-from", str(run), "--env", ENV, "-n", "40"]) == 0  # --env picks the run
+
+
 def test_resume_from_refuses_what_it_cannot_continue(tmp_path, data_dir, capsys) -> None:
     base = ["train", "--algo", "nfhiql", "--env", ENV, "-n", "4", "--dataset-episodes", "3", "--eval-freq", "0",
             "--no-final-eval", "-f", str(tmp_path), "--threads", "1", "--no-progress", "-params", "batch_size:32", TINY]
