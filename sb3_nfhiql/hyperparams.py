@@ -172,6 +172,15 @@ def default_eval_freq(raw: dict[str, Any], n_timesteps: int, where: str) -> int:
     return entry_int(raw, "eval_freq", max(n_timesteps // 4, 1), where)
 
 
+def default_eval_episodes(raw: dict[str, Any], where: str) -> int:
+    """Episodes per task of each evaluation when no flag sets them: the entry's ``eval_episodes``, else 10.
+
+    :param raw: the resolved entry
+    :param where: ``file[entry]``, named in the error of a bad value
+    """
+    return entry_int(raw, "eval_episodes", 10, where, minimum=1)
+
+
 def is_complete_entry(value: Any) -> bool:
     """Whether a YAML entry holds what rl-zoo needs to run it (``n_timesteps`` and ``policy``) on its own.
 

@@ -80,7 +80,7 @@ def prepare_train_argv(argv: list[str], conf_path: Optional[Union[str, os.PathLi
         which the caller deletes (:func:`main` writes into a temporary folder that it removes afterwards)
     :return: the arguments for ``rl_zoo3.train``
     """
-    from sb3_nfhiql.hyperparams import default_config_path, entry_int, read_hyperparams
+    from sb3_nfhiql.hyperparams import default_config_path, default_eval_episodes, entry_int, read_hyperparams
 
     algo = _flag_value(argv, "--algo") or "nfhiql"
     env_id = _flag_value(argv, "--env") or "pointmaze-medium-navigate-v0"
@@ -106,11 +106,12 @@ def prepare_train_argv(argv: list[str], conf_path: Optional[Union[str, os.PathLi
         out += ["--env", env_id]
     if hp.env_kwargs and "--eval-env-kwargs" not in out:
         out += ["--eval-env-kwargs", *(f"{k}:{v!r}" for k, v in hp.env_kwargs.items())]
+    where = f"{conf}[{hp.entry!r}]"
     if "--eval-freq" not in out and "eval_freq" in hp.raw:
-        out += ["--eval-freq", str(entry_int(hp.raw, "eval_freq", 0, f"{conf}[{hp.entry!r}]"))]
+        out += ["--eval-freq", str(entry_int(hp.raw, "eval_freq", 0, where))]
     if "--eval-episodes" not in out and "eval_episodes" in hp.raw:
         # The zoo counts episodes over all tasks of the env (they cycle); five tasks, so five times ours.
-        out += ["--eval-episodes", str(5 * int(hp.raw["eval_episodes"]))]
+        out += ["--eval-episodes", str(5 * default_eval_episodes(hp.raw, where))]
     return out
 
 

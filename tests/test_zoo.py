@@ -12,6 +12,7 @@ pytest.importorskip("rl_zoo3")
 
 from sb3_nfhiql import NFHIQL  # noqa: E402
 from sb3_nfhiql.zoo import main, prepare_train_argv  # noqa: E402
+from sb3_nfhiql.hyperparams import HyperparamsError  # noqa: E402
 
 ENV = "pointmaze-medium-navigate-v0"
 
@@ -49,6 +50,9 @@ def test_yaml_eval_freq_becomes_the_zoo_flag_unless_given(tiny_conf, tmp_path) -
     assert "eval_freq" not in yaml.safe_load(entry.read_text())[ENV]  # the zoo would pass it to the constructor
     argv = prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf), "--eval-freq", "7"], entry)
     assert argv.count("--eval-freq") == 1 and argv[argv.index("--eval-freq") + 1] == "7"
+    tiny_conf.write_text(tiny_conf.read_text().replace("eval_episodes: 1", "eval_episodes: 2.5"))
+    with pytest.raises(HyperparamsError, match=r"\.eval_episodes: expected an integer >= 1, found 2.5"):
+        prepare_train_argv(["--algo", "nfhiql", "--env", ENV, "-conf", str(tiny_conf)], entry)  # was truncated to 2
 
 
 def test_zoo_train_then_load_and_enjoy(tiny_conf, tmp_path, capsys, monkeypatch) -> None:

@@ -225,7 +225,7 @@ def optimize(
         ``"cpu"`` for the ``cpu`` preset, else ``"reference"``); a study keeps the space it was started with
     """
     from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.hyperparams import default_config_path, default_eval_freq, entry_int, read_hyperparams
+    from sb3_nfhiql.hyperparams import default_config_path, default_eval_episodes, default_eval_freq, read_hyperparams
 
     space_name = space if space is not None else ("cpu" if preset == "cpu" else "reference")
     sample = get_space(algo, space_name)
@@ -254,7 +254,7 @@ def optimize(
     _check("n_timesteps", n_timesteps, n_timesteps >= 1, "an integer >= 1")
     where = f"{conf}[{hp.entry!r}]"
     eval_freq = eval_freq if eval_freq is not None else default_eval_freq(hp.raw, n_timesteps, where)
-    eval_episodes = eval_episodes if eval_episodes is not None else entry_int(hp.raw, "eval_episodes", 10, where, 1)
+    eval_episodes = eval_episodes if eval_episodes is not None else default_eval_episodes(hp.raw, where)
     _check("eval_episodes", eval_episodes, eval_episodes >= 1, "an integer >= 1")
     env_kwargs = {**hp.env_kwargs, **(eval_env_kwargs or {})}
     env_widths = _env_widths(env_id, env_kwargs)  # a wrong env id fails now, not after the dataset is generated

@@ -220,17 +220,17 @@ def plan_runs(
             _check("dataset", source, pathlib.Path(source).exists(), "an existing path or a built-in name")
         if (source or env) in BUILTIN_DATASETS:
             builtins.add(source or env)
+        run_steps = n_timesteps or hp.n_timesteps
+        train_eval_freq = eval_freq if eval_freq is not None else default_eval_freq(
+            hp.raw, run_steps, f"{conf}[{hp.entry!r}]")
+        # A run that never evaluates (period <= 0) still checkpoints, or a stopped one could not resume.
+        period = save_freq or (train_eval_freq if train_eval_freq > 0 else max(run_steps // 4, 1))
         for fraction, seed in itertools.product(fractions, seeds):
             argv = ["train", "--algo", algo, "--env", env, "-f", str(log_folder), "--preset", preset,
                     "--seed", str(seed), "--threads", str(threads), "--device", device, "--no-progress",
                     "-conf", str(conf.resolve())]
             if float(fraction) != 1.0:
                 argv += ["--dataset-fraction", repr(float(fraction))]
-            where = f"{conf}[{hp.entry!r}]"
-            run_steps = n_timesteps or hp.n_timesteps
-            train_eval_freq = eval_freq if eval_freq is not None else default_eval_freq(hp.raw, run_steps, where)
-            # A run that never evaluates (period <= 0) still checkpoints, or a stopped one could not resume.
-            period = save_freq or (train_eval_freq if train_eval_freq > 0 else max(run_steps // 4, 1))
             argv += ["--save-freq", str(period)]
             for flag, value in (("--dataset", source),
                                 ("--dataset-episodes", dataset_episodes), ("-n", n_timesteps),
@@ -239,7 +239,7 @@ def plan_runs(
                     argv += [flag, str(value)]
             if params:
                 argv += ["-params", *params]
-            settings = {"preset": preset, "n_timesteps": n_timesteps or hp.n_timesteps, "eval_freq": eval_freq,
+            settings = {"preset": preset, "n_timesteps": run_steps, "eval_freq": eval_freq,
                         "eval_episodes": eval_episodes, "dataset": source, "dataset_episodes": dataset_episodes,
                         "conf": str(conf), "params": list(params or [])}
             name = f"{algo}-{env}-f{float(fraction):g}-s{seed}"
