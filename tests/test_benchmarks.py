@@ -130,3 +130,45 @@ def test_ops_experiments_run(capsys, monkeypatch) -> None:
     ops.main()
     out = capsys.readouterr().out
     assert "layer_norm 2x4096x512: no affine" in out and "minor faults" in out and "exact GELU" in out
+
+
+def test_study_carried_between_machines(tmp_path) -> None:
+    """A study spanning machines: the committed folder's finished runs come back into a fresh sweep folder (rows
+    already there win, failures are not carried), and publishing copies the report and each run's evaluations."""
+    import numpy as np
+    import yaml
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "experiments"))
+    from publish_study import publish, restore
+
+    def row(seed, final, status="ok"):
+        return dict(algo="hiql", env="pointmaze-medium-navigate-v0", fraction=1.0, seed=seed, status=status,
+                    timesteps=[1], success=[final])
+
+    committed, out = tmp_path / "results", tmp_path / "out"
+    committed.mkdir()
+    rows = (row(0, 0.4), row(1, 0.5), row(2, 0, "failed"))
+    (committed / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
+    restore(out, committed)
+    from sb3_nfhiql.tune.sweep import read_runs
+
+    assert {k[3]: r["success"] for k, r in read_runs(out).items()} == {0: [0.4], 1: [0.5]}
+    (out / "runs.jsonl").write_text(json.dumps(row(0, 0.9)) + "\n")  # this machine's own row of seed 0
+    restore(out, committed)
+    restore(out, committed)  # twice: nothing is appended again
+    assert {k[3]: r["success"] for k, r in read_runs(out).items()} == {0: [0.9], 1: [0.5]}
+    assert len((out / "runs.jsonl").read_text().splitlines()) == 2
+
+    run = out / "nfhiql" / "ENV_1"
+    (run / "ENV").mkdir(parents=True)
+    (run / "ENV" / "args.yml").write_text(yaml.safe_dump(dict(algo="nfhiql", seed=2, dataset_fraction=0.5)))
+    np.savez(run / "evaluations.npz", timesteps=[10], task_successes=[[1.0, 0, 0, 0, 0]])
+    (out / "table.md").write_text("table\n")
+    (committed / "evaluations").mkdir()
+    np.savez(committed / "evaluations" / "hiql_f1_s0.npz", timesteps=[5])  # from another machine: kept
+    publish(out, committed)
+    assert (committed / "table.md").read_text() == "table\n"
+    assert (committed / "runs.jsonl").read_text() == (out / "runs.jsonl").read_text()
+    assert sorted(p.name for p in (committed / "evaluations").iterdir()) == ["hiql_f1_s0.npz", "nfhiql_f0.5_s2.npz"]
+    with np.load(committed / "evaluations" / "nfhiql_f0.5_s2.npz") as data:
+        assert data["timesteps"].tolist() == [10]
