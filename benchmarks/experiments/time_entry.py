@@ -5,6 +5,8 @@
 
     python benchmarks/experiments/time_entry.py ALGO PRESET [--threads 1 2] [--steps 300] [--set KEY=VALUE ...]
     e.g. OPENBLAS_NUM_THREADS=1 python benchmarks/experiments/time_entry.py nfhiql cpu --threads 1 2
+
+``--profile N`` then prints where N more steps spend their time (torch's profiler, by self CPU time).
 """
 import argparse, time
 import torch as th
@@ -19,6 +21,7 @@ parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
 parser.add_argument("--steps", type=int, default=300)
 parser.add_argument("--warmup", type=int, default=100)
 parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+parser.add_argument("--profile", type=int, default=0, metavar="N", help="profile N more steps per thread count")
 args = parser.parse_args()
 
 cls = get_algo(args.algo)
@@ -33,3 +36,9 @@ for threads in args.threads:
     model.learn(args.steps, reset_num_timesteps=False)
     ms = 1000 * (time.perf_counter() - start) / args.steps
     print(f"{args.algo} {hp.entry} {args.set or ''} threads={threads}: {ms:.1f} ms per step", flush=True)
+    if args.profile:
+        from torch.profiler import ProfilerActivity, profile
+
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            model.learn(args.profile, reset_num_timesteps=False)
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12), flush=True)
