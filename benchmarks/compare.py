@@ -113,6 +113,14 @@ def _drop_difference(base_full: Any, base_half: Any, flow_full: Any, flow_half: 
     return _drop(base_full, base_half) - _drop(flow_full, flow_half)
 
 
+def _interval(groups: list[list[float]], statistic: Any) -> str:
+    # Resampling one seed gives that seed back: a zero-width interval that would read as certainty.
+    if min(len(g) for g in groups) < 2:
+        return "[no interval: 1 seed]"
+    lo, hi = bootstrap_interval(groups, statistic)
+    return f"[{lo:+.1f}, {hi:+.1f}]"
+
+
 def report(out: pathlib.Path) -> str:
     """Markdown table (mean +- std over seeds of the final success, %) and plots, from ``runs.jsonl``."""
     import matplotlib
@@ -153,8 +161,8 @@ def report(out: pathlib.Path) -> str:
             for a in algos:
                 full, half = cell(a, task, fractions[0])[0], cell(a, task, fractions[1])[0]
                 if full and half:
-                    lo, hi = bootstrap_interval([full, half], _drop)
-                    cells.append(f"{statistics.mean(full) - statistics.mean(half):+.1f} [{lo:+.1f}, {hi:+.1f}]")
+                    cells.append(f"{statistics.mean(full) - statistics.mean(half):+.1f} "
+                                 + _interval([full, half], _drop))
                 else:
                     cells.append("-")
             lines.append(f"| {task} | " + " | ".join(cells) + " |")
@@ -170,8 +178,7 @@ def report(out: pathlib.Path) -> str:
                     lines.append(f"| {task} | - |")
                     continue
                 diff = _drop_difference(*map(np.asarray, groups))
-                lo, hi = bootstrap_interval(groups, _drop_difference)
-                lines.append(f"| {task} | {float(diff):+.1f} [{lo:+.1f}, {hi:+.1f}] |")
+                lines.append(f"| {task} | {float(diff):+.1f} {_interval(groups, _drop_difference)} |")
     lines.append("\n**Per task** (success %, mean over seeds of each run's last three evaluations; "
                  "tasks 1-5 of each env)\n")
     lines.append("| task | algorithm | fraction | seeds | per task |")

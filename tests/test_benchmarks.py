@@ -57,6 +57,20 @@ def test_report_reads_the_sweep_rows(tmp_path) -> None:
     assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2: 60, 90) | 20.0 ± 0.0 (n=1: 20) |" in table
 
 
+def test_report_gives_no_interval_from_one_seed(tmp_path) -> None:
+    """A drop from one seed per fraction has no bootstrap interval (resampling one value gives it back): the table
+    says so instead of printing a zero-width interval; two seeds on each side get one again."""
+    rows = [dict(algo=algo, task="pointmaze-medium-navigate-v0", fraction=fraction, seed=seed, timesteps=[1],
+                 success=[final], final=final)
+            for algo, fraction, seed, final in (("nfhiql", 1.0, 0, 0.62), ("nfhiql", 0.5, 0, 0.57),
+                                                ("hiql", 1.0, 0, 0.57), ("hiql", 1.0, 1, 0.6),
+                                                ("hiql", 0.5, 0, 0.67), ("hiql", 0.5, 1, 0.6))]
+    (tmp_path / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
+    table = report(tmp_path)
+    assert "| pointmaze-medium-navigate-v0 | +5.0 [no interval: 1 seed] | -5.0 [" in table
+    assert "| pointmaze-medium-navigate-v0 | -10.0 [no interval: 1 seed] |" in table  # HIQL's drop minus NF-HIQL's
+
+
 def test_report_per_task_and_unfinished_runs(tmp_path) -> None:
     """The per-task table (the far tasks are the question), and a stopped study's runs listed with their progress."""
     import numpy as np
