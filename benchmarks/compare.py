@@ -23,6 +23,7 @@ import itertools
 import pathlib
 import statistics
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -59,6 +60,21 @@ def report_rows(out: pathlib.Path) -> list[dict[str, Any]]:
     return rows
 
 
+def evaluated_run_folders(out: pathlib.Path) -> Iterator[tuple[pathlib.Path, dict[str, Any], float]]:
+    """Each run folder ``out/ALGO/ENV_N`` that has an ``evaluations.npz``, with its ``ENV/args.yml`` and data
+    fraction, finished or not (folders without ``args.yml`` are skipped).
+
+    :param out: the comparison's folder
+    """
+    import yaml
+
+    for evals in sorted(out.glob("*/*/evaluations.npz")):
+        args_files = sorted(evals.parent.glob("*/args.yml"))
+        if args_files:
+            args = yaml.safe_load(args_files[0].read_text())
+            yield evals.parent, args, float(args.get("dataset_fraction") or 1.0)
+
+
 def unfinished_runs(out: pathlib.Path, finished: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Run folders ``out/ALGO/ENV_N`` with evaluations but no finished row: a stopped or still running study's
     progress, which its next run resumes from the latest checkpoint.
@@ -67,19 +83,15 @@ def unfinished_runs(out: pathlib.Path, finished: list[dict[str, Any]]) -> list[d
     :param finished: :func:`report_rows`
     """
     import numpy as np
-    import yaml
 
     done = {str(pathlib.Path(r["run_dir"]).resolve()) for r in finished if r.get("run_dir")}
     runs = []
-    for evals in sorted(out.glob("*/*/evaluations.npz")):
-        run_dir = evals.parent
-        args_files = sorted(run_dir.glob("*/args.yml"))
-        if str(run_dir.resolve()) in done or not args_files:
+    for run_dir, args, fraction in evaluated_run_folders(out):
+        if str(run_dir.resolve()) in done:
             continue
-        args = yaml.safe_load(args_files[0].read_text())
-        with np.load(evals) as data:
+        with np.load(run_dir / "evaluations.npz") as data:
             tasks = np.asarray(data["task_successes"], float)
-            runs.append({"algo": args["algo"], "task": args["env"], "fraction": args.get("dataset_fraction") or 1.0,
+            runs.append({"algo": args["algo"], "task": args["env"], "fraction": fraction,
                          "seed": args["seed"], "n_timesteps": args.get("n_timesteps"), "run_dir": str(run_dir),
                          "timesteps": [int(t) for t in data["timesteps"]], "success": tasks.mean(axis=1).tolist()})
     return runs

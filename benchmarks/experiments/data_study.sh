@@ -11,7 +11,7 @@
 # the limit, comes before the full one.
 #
 # Resumable on the same machine: a re-run skips the finished runs of OUT/REGIME/runs.jsonl and continues a stopped
-# run from its latest checkpoint (every 10k steps). Across machines: before each sweep the finished runs
+# run from its latest checkpoint (every 10k steps). Across machines: before each regime the finished runs
 # committed in RESULTS/REGIME are restored into OUT/REGIME/runs.jsonl, and after every pair the report
 # (table.md, curves.png, unfinished runs included) and every run's evaluations are published there
 # (benchmarks/experiments/publish_study.py); commit RESULTS to carry the study to the next machine.
@@ -27,10 +27,9 @@ results=${5:-benchmarks/results/study50k_v0.4.3}
 here=$(dirname "$0")
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 
-pair() {  # pair ALGO REGIME SEED: both fractions of one seed, then the report
+pair() {  # pair ALGO REGIME SEED: both fractions of one seed, then the report, published
     local algo=$1 regime=$2 seed=$3 extra=()
     [[ $regime == scarce100 ]] && extra=(--dataset-episodes 100)
-    python "$here/publish_study.py" restore "$out/$regime" "$results/$regime"
     sb3-nfhiql sweep --algos "$algo" --envs pointmaze-medium-navigate-v0 --fractions 1.0 0.5 --seeds "$seed" \
         --preset "$preset" -n 50000 --eval-freq 10000 --eval-episodes 20 --cpus-per-run "$cpus" --num-cpus "$cpus" \
         "${extra[@]}" -f "$out/$regime"
@@ -41,6 +40,7 @@ pair() {  # pair ALGO REGIME SEED: both fractions of one seed, then the report
 queue() {  # queue ALGO...: every regime and seed, the given algorithms in turn, one run at a time
     local regime seed algo
     for regime in scarce100 full1000; do
+        python "$here/publish_study.py" restore "$out/$regime" "$results/$regime"
         for seed in 0 1 2; do
             for algo in "$@"; do
                 pair "$algo" "$regime" "$seed"

@@ -19,9 +19,10 @@ import pathlib
 import shutil
 import sys
 
-import yaml
-
 from sb3_nfhiql.tune.sweep import read_runs
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))  # benchmarks/, for compare.py
+from compare import evaluated_run_folders  # noqa: E402
 
 
 def restore(out: pathlib.Path, results: pathlib.Path) -> None:
@@ -40,13 +41,9 @@ def publish(out: pathlib.Path, results: pathlib.Path) -> None:
         if (out / name).exists():
             shutil.copy2(out / name, results / name)
     copied = 0
-    for evals in sorted(out.glob("*/*/evaluations.npz")):
-        args_files = sorted(evals.parent.glob("*/args.yml"))
-        if not args_files:
-            continue
-        args = yaml.safe_load(args_files[0].read_text())
-        fraction = float(args.get("dataset_fraction") or 1.0)
-        shutil.copy2(evals, results / "evaluations" / f"{args['algo']}_f{fraction:g}_s{args['seed']}.npz")
+    for run_dir, args, fraction in evaluated_run_folders(out):
+        target = results / "evaluations" / f"{args['algo']}_f{fraction:g}_s{args['seed']}.npz"
+        shutil.copy2(run_dir / "evaluations.npz", target)
         copied += 1
     print(f"publish: report and {copied} run(s)' evaluations from {out} into {results}")
 
