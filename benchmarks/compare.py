@@ -133,6 +133,26 @@ def _interval(groups: list[list[float]], statistic: Any) -> str:
     return f"[{lo:+.1f}, {hi:+.1f}]"
 
 
+def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fractions: list[float]) -> list[str]:
+    # The per-seed values behind every mean, with what reproduces a run (its threads) and what it cost.
+    import numpy as np
+
+    lines = ["\n**Each run** (success % at each evaluation; the figure is the mean of the last three)\n",
+             "| task | algorithm | fraction | seed | success at each evaluation | figure | per task, last three "
+             "| threads | seconds |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    order = {key: i for i, key in enumerate(itertools.product(tasks, algos, fractions))}
+    for r in sorted(rows, key=lambda r: (order[r["task"], r["algo"], r["fraction"]], r["seed"])):
+        curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" if t >= 1000 else f"{t}: {100 * v:.0f}"
+                          for t, v in zip(r["timesteps"], r["success"]))
+        per_task = ("/".join(f"{100 * v:.0f}" for v in np.mean(r["task_success_curve"][-3:], axis=0))
+                    if r.get("task_success_curve") else "-")
+        seconds = f"{r['seconds']:.0f}" if r.get("seconds") is not None else "-"
+        lines.append(f"| {r['task']} | {r['algo'].upper()} | {int(100 * r['fraction'])}% | {r['seed']} | {curve} | "
+                     f"{100 * r['final']:.1f} | {per_task} | {r.get('threads', '-')} | {seconds} |")
+    return lines
+
+
 def report(out: pathlib.Path) -> str:
     """Markdown table (mean +- std over seeds of the final success, %) and plots, from ``runs.jsonl``."""
     import matplotlib
@@ -202,6 +222,7 @@ def report(out: pathlib.Path) -> str:
             per_task = np.mean([np.mean(r["task_success_curve"][-3:], axis=0) for r in runs], axis=0)
             lines.append(f"| {task} | {algo.upper()} | {int(100 * fraction)}% | {len(runs)} | "
                          + "/".join(f"{100 * v:.0f}" for v in per_task) + " |")
+    lines += _each_run(rows, tasks, algos, fractions)
     unfinished = unfinished_runs(out, rows)
     if unfinished:
         lines.append("\n**Not finished** (left out above; a re-run of the sweep resumes each from its latest "

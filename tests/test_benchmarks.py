@@ -79,7 +79,7 @@ def test_report_per_task_and_unfinished_runs(tmp_path) -> None:
     curve = [[1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.5, 0.0, 0.2, 0.0], [1.0, 1.0, 0.3, 0.4, 0.0], [1.0, 1.0, 0.6, 0.0, 0.0]]
     row = dict(algo="hiql", env="pointmaze-medium-navigate-v0", fraction=1.0, seed=0, status="ok",
                timesteps=[1, 2, 3, 4], success=[float(np.mean(c)) for c in curve], task_success_curve=curve,
-               run_dir=str(tmp_path / "hiql" / "ENV_1"))
+               run_dir=str(tmp_path / "hiql" / "ENV_1"), threads=2, seconds=61.2)
     (tmp_path / "runs.jsonl").write_text(json.dumps(row))
     for run, seed, fraction in (("ENV_1", 0, None), ("ENV_2", 1, 0.5)):  # ENV_1 finished, ENV_2 stopped at step 2
         (tmp_path / "hiql" / run / "ENV").mkdir(parents=True)
@@ -91,7 +91,10 @@ def test_report_per_task_and_unfinished_runs(tmp_path) -> None:
     # Last three evaluations per task: task 3 (0 + 0.3 + 0.6) / 3, task 4 (0.2 + 0.4 + 0) / 3.
     assert "| pointmaze-medium-navigate-v0 | HIQL | 100% | 1 | 100/83/30/20/0 |" in table
     assert "| pointmaze-medium-navigate-v0 | HIQL | 50% | 1 | 2000 of 4 | 2k: 24 |" in table
-    assert table.count("| HIQL | 50% |") == 1 and "| HIQL | 100% | 0 |" not in table  # the finished one is not again
+    # The finished run once in the per-run table, with its threads and seconds; the stopped one only below it.
+    assert table.count("| HIQL | 50% |") == 1 and "| HIQL | 100% | 0 | 1: 20, 2: 34, 3: 54, 4: 52 | 46.7 | " \
+        "100/83/30/20/0 | 2 | 61 |" in table
+    assert "| HIQL | 100% | 0 |" not in table.split("**Not finished**")[1]
 
 
 def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:

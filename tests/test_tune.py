@@ -306,6 +306,7 @@ def test_sweep_skips_finished_runs_and_records_failures(tiny, local_ray) -> None
         assert row["timesteps"] == [2, 4] and 0.0 <= row["final_success"] <= 1.0
         assert sorted(row["task_success"]) == ["1", "2", "3", "4", "5"]
         assert (pathlib.Path(row["run_dir"]) / f"{ENV}.zip").exists()
+        assert row["threads"] == 1 and row["device"] == "cpu"  # what reproduces the run, beside its settings
     assert len({r["run_dir"] for r in rows}) == 4  # LOG/nfhiql/ENV_1..4, one folder per run
     runs_file = logs / RUNS_FILE
     assert len(runs_file.read_text().splitlines()) == 4

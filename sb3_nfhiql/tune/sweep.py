@@ -120,7 +120,10 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     """
     started = time.time()
     row: dict[str, Any] = {k: spec[k] for k in _KEY}
-    row.update(status="failed", error=None, host=socket.gethostname(), settings=spec["settings"])
+    # Threads and device are not settings (a run keeps its row on another machine), but they are part of what
+    # reproduces it: the same seed on 1 and 2 torch threads gives different numbers.
+    row.update(status="failed", error=None, host=socket.gethostname(), threads=spec["threads"],
+               device=spec["device"], settings=spec["settings"])
     log = pathlib.Path(spec["log"])
     log.parent.mkdir(parents=True, exist_ok=True)
     run_dir: Optional[pathlib.Path] = None
@@ -244,7 +247,8 @@ def plan_runs(
                         "conf": str(conf), "params": list(params or [])}
             name = f"{algo}-{env}-f{float(fraction):g}-s{seed}"
             specs.append({"algo": algo, "env": env, "fraction": float(fraction), "seed": int(seed), "argv": argv,
-                          "log": str(log_folder / LOGS_DIR / f"{name}.log"), "settings": settings})
+                          "log": str(log_folder / LOGS_DIR / f"{name}.log"), "threads": threads, "device": device,
+                          "settings": settings})
     return specs, builtins
 
 
