@@ -84,10 +84,14 @@ def unfinished_runs(out: pathlib.Path, finished: list[dict[str, Any]]) -> list[d
     """
     import numpy as np
 
-    done = {str(pathlib.Path(r["run_dir"]).resolve()) for r in finished if r.get("run_dir")}
+    from sb3_nfhiql.tune.sweep import run_key
+
+    # By the run's key, not its folder: a row restored from another machine names a folder there, which here may
+    # hold another run.
+    done = {run_key(r) for r in finished}
     runs = []
     for run_dir, args, fraction in evaluated_run_folders(out):
-        if str(run_dir.resolve()) in done:
+        if run_key({**args, "fraction": fraction}) in done:
             continue
         with np.load(run_dir / "evaluations.npz") as data:
             tasks = np.asarray(data["task_successes"], float)

@@ -8,7 +8,7 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 
-from compare import bootstrap_interval, report  # noqa: E402
+from compare import bootstrap_interval, report, report_rows, unfinished_runs  # noqa: E402
 
 
 def test_report_table_and_plots(tmp_path) -> None:
@@ -95,6 +95,24 @@ def test_report_per_task_and_unfinished_runs(tmp_path) -> None:
     assert table.count("| HIQL | 50% |") == 1 and "| HIQL | 100% | 0 | 1: 20, 2: 34, 3: 54, 4: 52 | 46.7 | " \
         "100/83/30/20/0 | 2 | 61 |" in table
     assert "| HIQL | 100% | 0 |" not in table.split("**Not finished**")[1]
+
+
+def test_unfinished_run_in_a_folder_a_restored_row_names(tmp_path) -> None:
+    """A row finished on another machine names its folder there; here that folder holds another, unfinished run,
+    which the report must still list (and the finished run must not be listed as unfinished)."""
+    import numpy as np
+    import yaml
+
+    env = "pointmaze-medium-navigate-v0"
+    row = dict(algo="hiql", env=env, fraction=1.0, seed=0, status="ok", timesteps=[2000], success=[0.5],
+               run_dir=str(tmp_path / "hiql" / "ENV_1"))
+    (tmp_path / "runs.jsonl").write_text(json.dumps(row))
+    (tmp_path / "hiql" / "ENV_1" / "ENV").mkdir(parents=True)
+    (tmp_path / "hiql" / "ENV_1" / "ENV" / "args.yml").write_text(yaml.safe_dump(dict(
+        algo="hiql", env=env, seed=1, dataset_fraction=None, n_timesteps=4000)))
+    np.savez(tmp_path / "hiql" / "ENV_1" / "evaluations.npz", timesteps=[2000], task_successes=[[1, 1, 0, 0, 0]])
+    (unfinished,) = unfinished_runs(tmp_path, report_rows(tmp_path))
+    assert (unfinished["seed"], unfinished["success"]) == (1, [0.4])
 
 
 def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:
