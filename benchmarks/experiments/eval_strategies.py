@@ -4,11 +4,22 @@ task, env seed 1000; resumable: results are appended to a jsonl and configuratio
     python benchmarks/experiments/eval_strategies.py ALGO MODEL.zip OUT.jsonl HIGH:LOW:N:SPREAD[:INTERVAL] ...
     e.g. zero:zero:16:1.0  mode:zero:16:1.0  zero:zero:16:1.0:12
 A flat policy (NF-GCIQL) has one actor: HIGH is its strategy, LOW and INTERVAL are ignored (write ``-``).
+Besides the package's strategies, ``mean`` (this script's only, PyTorch only): the mean of the head's outputs over
+N fixed antithetic base points (u, -u) of the given spread, the flow's counterpart of a Gaussian's mean.
 """
 import json, pathlib, sys, time
+import types
 import torch as th
 from sb3_nfhiql.algos import get_algo
 from sb3_nfhiql.evaluation import evaluate_goal_reaching
+
+
+def mean_output(head, context, strategy=None):
+    half = head.mode_points(head.n_samples // 2 + 1, head.best_of_n_temperature)[1:].to(context)
+    u = th.cat([half, -half])
+    x, _ = head.push(u.repeat_interleave(context.shape[0], dim=0), context.repeat(u.shape[0], 1))
+    return x.view(u.shape[0], context.shape[0], head.dim).mean(0)
+
 
 th.set_num_threads(1)
 algo, path, out = sys.argv[1], sys.argv[2], pathlib.Path(sys.argv[3])
@@ -23,6 +34,10 @@ for high, low, n, spread, interval in configs:
     levels = ((policy.high_actor, high), (policy.low_actor, low)) if hasattr(policy, "high_actor") else (
         (policy.actor, high),)
     for head, strategy in levels:
+        head.__dict__.pop("deterministic", None)
+        if strategy == "mean":
+            head.deterministic = types.MethodType(mean_output, head)
+            strategy = "best_of_n"  # a strategy without a NumPy pass, so that predict calls the method above
         head.deterministic_strategy, head.n_samples, head.best_of_n_temperature = strategy, int(n), float(spread)
     if hasattr(policy, "subgoal_update_interval"):
         policy.subgoal_update_interval = int(interval)
