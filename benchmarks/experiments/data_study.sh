@@ -4,14 +4,14 @@
 #
 # With CPUS=1 and AT_ONCE=1 (the defaults): one queue per algorithm, side by side, each on one CPU
 # (`--num-cpus 1`): HIQL's runs cost a sixth of NF-HIQL's, so a shared queue would leave HIQL waiting behind
-# NF-HIQL. Otherwise: one queue, the algorithms of ALGOS in turn, AT_ONCE runs of a pair (1 or 2) at a time on CPUS
-# cores each (`--num-cpus CPUS*AT_ONCE`). Which is fastest is the machine's: on 0.4.4's 2-core machine an NF-HIQL
-# step took 60 ms on 2 threads and ~115 ms on 1 thread beside a second run, so CPUS=1 AT_ONCE=2 (both runs of a pair at
-# once, one thread each) finished a pair in 95 min where CPUS=2 AT_ONCE=1 takes ~2 h; both finish whole pairs, where the two
-# per-algorithm queues leave two half-done NF-HIQL runs to a machine held for less than ~3 h. Each queue goes seed
-# by seed (both fractions of seed 0, then seed 1, ...), so that a stopped study holds whole pairs, and the scarce
-# regime (the first 100 episodes against a seeded 50 of them), where the data is the limit, comes before the full
-# one.
+# NF-HIQL. Otherwise: one queue, the algorithms of ALGOS in turn, AT_ONCE runs of a pair (1 or 2) at a time on
+# CPUS cores each (`--num-cpus CPUS*AT_ONCE`). Which is fastest is the machine's: on 0.4.4's 2-core machine an
+# NF-HIQL step took 60 ms on 2 threads and ~115 ms on 1 thread beside a second run, so CPUS=1 AT_ONCE=2 (both
+# runs of a pair at once, one thread each) finished a pair in 95 min where CPUS=2 AT_ONCE=1 takes ~2 h. Both
+# finish whole pairs, where the two per-algorithm queues leave two half-done NF-HIQL runs to a machine held for
+# less than ~3 h. Each queue goes seed by seed (both fractions of seed 0, then seed 1, ...), so that a stopped
+# study holds whole pairs, and the scarce regime (the first 100 episodes against a seeded 50 of them), where the
+# data is the limit, comes before the full one.
 #
 # Resumable on the same machine: a re-run skips the finished runs of OUT/REGIME/runs.jsonl and continues a stopped
 # run from its latest checkpoint (every 10k steps). Across machines: before each regime the finished runs
