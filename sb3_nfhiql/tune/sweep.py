@@ -194,7 +194,8 @@ def plan_runs(
     :param params: see :func:`sweep`
     :param save_freq: see :func:`sweep`
     :return: ``(specs, built-in dataset names)``; a spec holds the key fields, the ``train`` command line
-        (``argv``), its log file (``log``) and the settings recorded with its row
+        (``argv``), its log file (``log``), its torch ``threads`` and ``device``, and the settings recorded with
+        its row
     """
     from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.datasets import BUILTIN_DATASETS
@@ -371,7 +372,8 @@ def _run_on_ray(ray: Any, pending: list[dict[str, Any]], root: pathlib.Path, add
                 try:
                     row = ray.get(ref)
                 except Exception as exc:  # the worker died (out of memory, a lost node): the run failed
-                    row = {**{k: spec[k] for k in _KEY}, "status": "failed", "settings": spec["settings"],
+                    row = {**{k: spec[k] for k in _KEY}, "status": "failed", "threads": spec["threads"],
+                           "device": spec["device"], "settings": spec["settings"],
                            "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000], "log": spec["log"]}
                 out.write(json.dumps(row) + "\n")
                 out.flush()
