@@ -137,10 +137,18 @@ def _interval(groups: list[list[float]], statistic: Any) -> str:
     return f"[{lo:+.1f}, {hi:+.1f}]"
 
 
-def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fractions: list[float]) -> list[str]:
-    # The per-seed values behind every mean, with what reproduces a run (its threads) and what it cost.
+def _last_three_per_task(row: dict[str, Any]) -> Any:
     import numpy as np
 
+    return np.mean(row["task_success_curve"][-3:], axis=0)
+
+
+def _per_task_cell(values: Any) -> str:
+    return "/".join(f"{100 * v:.0f}" for v in values)
+
+
+def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fractions: list[float]) -> list[str]:
+    # The per-seed values behind every mean, with what reproduces a run (its threads) and what it cost.
     lines = ["\n**Each run** (success % at each evaluation; the figure is the mean of the last three)\n",
              "| task | algorithm | fraction | seed | success at each evaluation | figure | per task, last three "
              "| threads | seconds |",
@@ -149,8 +157,7 @@ def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fr
     for r in sorted(rows, key=lambda r: (order[r["task"], r["algo"], r["fraction"]], r["seed"])):
         curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" if t >= 1000 else f"{t}: {100 * v:.0f}"
                           for t, v in zip(r["timesteps"], r["success"]))
-        per_task = ("/".join(f"{100 * v:.0f}" for v in np.mean(r["task_success_curve"][-3:], axis=0))
-                    if r.get("task_success_curve") else "-")
+        per_task = _per_task_cell(_last_three_per_task(r)) if r.get("task_success_curve") else "-"
         seconds = f"{r['seconds']:.0f}" if r.get("seconds") is not None else "-"
         lines.append(f"| {r['task']} | {r['algo'].upper()} | {int(100 * r['fraction'])}% | {r['seed']} | {curve} | "
                      f"{100 * r['final']:.1f} | {per_task} | {r.get('threads', '-')} | {seconds} |")
@@ -223,9 +230,9 @@ def report(out: pathlib.Path) -> str:
         runs = [r for r in rows if (r["algo"], r["task"], r["fraction"]) == (algo, task, fraction)
                 and r.get("task_success_curve")]
         if runs:
-            per_task = np.mean([np.mean(r["task_success_curve"][-3:], axis=0) for r in runs], axis=0)
+            per_task = np.mean([_last_three_per_task(r) for r in runs], axis=0)
             lines.append(f"| {task} | {algo.upper()} | {int(100 * fraction)}% | {len(runs)} | "
-                         + "/".join(f"{100 * v:.0f}" for v in per_task) + " |")
+                         f"{_per_task_cell(per_task)} |")
     lines += _each_run(rows, tasks, algos, fractions)
     unfinished = unfinished_runs(out, rows)
     if unfinished:

@@ -112,6 +112,13 @@ def stopped_run(spec: dict[str, Any]) -> Optional[pathlib.Path]:
     return None
 
 
+def _failed_row(spec: dict[str, Any]) -> dict[str, Any]:
+    # Threads and device are not settings (a run keeps its row on another machine), but they are part of what
+    # reproduces it: the same seed on 1 and 2 torch threads gives different numbers.
+    return {**{k: spec[k] for k in _KEY}, "status": "failed", "threads": spec["threads"], "device": spec["device"],
+            "settings": spec["settings"]}
+
+
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     """Train one run with ``sb3-nfhiql train``'s own parser and function, its output into a log file; the row for
     ``runs.jsonl``. A failure is caught and returned as a row (status ``failed``, the error and its traceback).
@@ -119,11 +126,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     :param spec: the key fields, ``argv`` (the ``train`` command line), ``log`` (the log file) and ``settings``
     """
     started = time.time()
-    row: dict[str, Any] = {k: spec[k] for k in _KEY}
-    # Threads and device are not settings (a run keeps its row on another machine), but they are part of what
-    # reproduces it: the same seed on 1 and 2 torch threads gives different numbers.
-    row.update(status="failed", error=None, host=socket.gethostname(), threads=spec["threads"],
-               device=spec["device"], settings=spec["settings"])
+    row = {**_failed_row(spec), "error": None, "host": socket.gethostname()}
     log = pathlib.Path(spec["log"])
     log.parent.mkdir(parents=True, exist_ok=True)
     run_dir: Optional[pathlib.Path] = None
@@ -372,9 +375,8 @@ def _run_on_ray(ray: Any, pending: list[dict[str, Any]], root: pathlib.Path, add
                 try:
                     row = ray.get(ref)
                 except Exception as exc:  # the worker died (out of memory, a lost node): the run failed
-                    row = {**{k: spec[k] for k in _KEY}, "status": "failed", "threads": spec["threads"],
-                           "device": spec["device"], "settings": spec["settings"],
-                           "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000], "log": spec["log"]}
+                    row = {**_failed_row(spec), "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000],
+                           "log": spec["log"]}
                 out.write(json.dumps(row) + "\n")
                 out.flush()
                 finished += 1
