@@ -1,11 +1,12 @@
-"""Train NF-HIQL / HIQL on pointmaze-medium-navigate-v0 with the @cpu entries, checkpoints every 5k steps.
+"""Train NF-HIQL / HIQL on pointmaze-medium-navigate-v0 with an entry of zoo_configs (``--preset``, default the
+@cpu entries), checkpoints every 5k steps.
 
 Resumable: a run whose final zip exists is skipped. ``--set`` changes one constructor argument of the preset and
 ``--policy`` one policy keyword (replacing that key of the preset's ``policy_kwargs``); each value is a
 Python literal, and the run's folder name records every change, so variants of one seed never share a folder.
 
     python benchmarks/experiments/train_cpu_preset.py ALGO SEED [STEPS=20000] [OUT=logs/experiments]
-        [--set KEY=VALUE ...] [--policy KEY=VALUE ...]
+        [--preset cpu] [--set KEY=VALUE ...] [--policy KEY=VALUE ...]
     e.g. ... nfhiql 0 20000 logs/ablation --policy low_actor_head='"gaussian"' \
              --policy 'low_actor_kwargs=dict(hidden=(256, 256, 256))'
 """
@@ -22,6 +23,7 @@ parser = argparse.ArgumentParser()
 parser.add_argument("algo"), parser.add_argument("seed", type=int)
 parser.add_argument("steps", type=int, nargs="?", default=20000)
 parser.add_argument("out", nargs="?", default="logs/experiments")
+parser.add_argument("--preset", default="cpu", help="the ENV@PRESET entry of zoo_configs/ALGO.yml")
 parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
 parser.add_argument("--policy", action="append", default=[], metavar="KEY=VALUE")
 args = parser.parse_args()
@@ -32,13 +34,14 @@ def pairs(items: list) -> dict:
 
 
 changes, policy_changes = pairs(args.set), pairs(args.policy)
-tag = "".join(f"_{k}={v}" for k, v in {**changes, **policy_changes}.items())
+preset_tag = {} if args.preset == "cpu" else {"preset": args.preset}
+tag = "".join(f"_{k}={v}" for k, v in {**preset_tag, **changes, **policy_changes}.items())
 tag = re.sub(r"[^A-Za-z0-9_.=,-]", "", tag.replace("actor_", "").replace("kwargs", "kw"))
 out = pathlib.Path(args.out) / f"{args.algo}_s{args.seed}{tag}"
 if (out / f"model_{args.steps}.zip").exists():
     sys.exit(0)
 cls = get_algo(args.algo)
-hp = read_hyperparams(default_config_path(args.algo), env, cls, "cpu")
+hp = read_hyperparams(default_config_path(args.algo), env, cls, args.preset)
 kwargs = {**hp.algo_kwargs, **changes}
 kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), **policy_changes}
 print(out.name, kwargs, flush=True)
