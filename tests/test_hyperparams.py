@@ -146,14 +146,28 @@ _TUNED_CPU: dict[str, dict[str, Any]] = {
 }
 
 
+# 0.4.9: pointmaze-medium's NF-HIQL ENV@cpu (and so ENV@main) gained a 3x256 context encoder in the high-level
+# flow; the 0.4.2 entry moved, unchanged, to ENV@cpu-v0.4. pointmaze-large's ENV@cpu is the 0.4.2 one. ENV@main
+# trains 6k steps (4k before), evaluated every 3k.
+_CONTEXT_ENCODER_POLICY = (
+    "dict(value_hidden=(256, 256, 256), "
+    "high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727, context_encoder=(256, 256, 256)), "
+    "low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128, 128), noise_std=0.0507))"
+)
+
+
 def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
-    """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2."""
+    """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2 and the
+    context encoder of 0.4.9."""
     out = expected_resolutions(algo)
     if algo in _TUNED_CPU:
         for env in _PRESET_ENVS["cpu"]:
             out[f"{env}@cpu-v0.3"] = out.pop(f"{env}@cpu")
             out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
-    main = {"eval_episodes": 20, **({"n_timesteps": 4000, "eval_freq": 2000} if algo == "nfhiql" else {})}
+    if algo == "nfhiql":
+        out[f"{ENV}@cpu-v0.4"] = out[f"{ENV}@cpu"]
+        out[f"{ENV}@cpu"] = {**out[f"{ENV}@cpu"], "policy_kwargs": _CONTEXT_ENCODER_POLICY}
+    main = {"eval_episodes": 20, **({"n_timesteps": 6000, "eval_freq": 3000} if algo == "nfhiql" else {})}
     out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
     return out
 

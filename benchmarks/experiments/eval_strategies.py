@@ -1,13 +1,16 @@
 """Evaluate a trained model with each level's deterministic strategy and re-planning interval (20 episodes per
-task, env seed 1000; resumable: results are appended to a jsonl and configurations already there are skipped).
+task, env seed 1000 unless ``--seed`` says otherwise; resumable: results are appended to a jsonl and configurations
+already there are skipped).
 
-    python benchmarks/experiments/eval_strategies.py ALGO MODEL.zip OUT.jsonl HIGH:LOW:N:SPREAD[:INTERVAL] ...
+    python benchmarks/experiments/eval_strategies.py [--seed S] ALGO MODEL.zip OUT.jsonl HIGH:LOW:N:SPREAD[:INTERVAL]...
     e.g. zero:zero:16:1.0  mode:zero:16:1.0  zero:zero:16:1.0:12
 A flat policy (NF-GCIQL) has one actor: HIGH is its strategy, LOW and INTERVAL are ignored (write ``-``).
 Besides the package's strategies, ``mean`` (this script's only, PyTorch only): the mean of the head's outputs over
 N fixed antithetic base points (u, -u) of the given spread, the flow's counterpart of a Gaussian's mean.
+``--seed S`` with a run's training seed repeats the evaluations that ``sb3-nfhiql train``/``sweep`` make during
+training (task k starts from env seed S + 1000 k), so that a checkpoint scores on the same episodes as those.
 """
-import json, pathlib, sys, time
+import argparse, json, pathlib, time
 import types
 import torch as th
 from sb3_nfhiql.algos import get_algo
@@ -22,12 +25,18 @@ def mean_output(head, context, strategy=None):
 
 
 th.set_num_threads(1)
-algo, path, out = sys.argv[1], sys.argv[2], pathlib.Path(sys.argv[3])
-configs = [(c.split(":") + ["1"])[:5] for c in sys.argv[4:]]  # high:low:n:spread[:subgoal_update_interval]
+parser = argparse.ArgumentParser()
+parser.add_argument("--seed", type=int, default=1000, help="env seed of each task's first episode (task k: + 1000 k)")
+parser.add_argument("algo"), parser.add_argument("path"), parser.add_argument("out", type=pathlib.Path)
+parser.add_argument("configs", nargs="+", metavar="HIGH:LOW:N:SPREAD[:INTERVAL]")
+args = parser.parse_args()
+algo, path, out = args.algo, args.path, args.out
+configs = [(c.split(":") + ["1"])[:5] for c in args.configs]  # high:low:n:spread[:subgoal_update_interval]
 done = {json.loads(l)["config"] for l in out.read_text().splitlines()} if out.exists() else set()
 model = get_algo(algo).load(path, device="cpu")
 for high, low, n, spread, interval in configs:
-    key = f"{path}|{high}/{low}/{n}/{spread}" + (f"/k{interval}" if interval != "1" else "")
+    key = f"{path}|{high}/{low}/{n}/{spread}" + (f"/k{interval}" if interval != "1" else "") + (
+        f"|seed{args.seed}" if args.seed != 1000 else "")
     if key in done:
         continue
     policy = model.policy
@@ -43,7 +52,7 @@ for high, low, n, spread, interval in configs:
         policy.subgoal_update_interval = int(interval)
     model.policy._drop_numpy_policy()
     t = time.time()
-    r = evaluate_goal_reaching(model, "pointmaze-medium-navigate-v0", episodes_per_task=20, n_envs=10, seed=1000)
+    r = evaluate_goal_reaching(model, "pointmaze-medium-navigate-v0", episodes_per_task=20, n_envs=10, seed=args.seed)
     row = {"config": key, "overall": r.overall_success, "per_task": [float(x) for x in r.task_success_rates],
            "seconds": time.time() - t}
     print(row, flush=True)
