@@ -147,8 +147,9 @@ _TUNED_CPU: dict[str, dict[str, Any]] = {
 
 
 # 0.4.9: pointmaze-medium's NF-HIQL ENV@cpu (and so ENV@main) gained a 3x256 context encoder in the high-level
-# flow; the 0.4.2 entry moved, unchanged, to ENV@cpu-v0.4. pointmaze-large's ENV@cpu is the 0.4.2 one. ENV@main
-# trains 6k steps (4k before), evaluated every 3k.
+# flow; the 0.4.2 entry moved, unchanged, to ENV@cpu-v0.4 (in hiql.yml too, as a copy of its unchanged @cpu, so
+# that one preset name reruns the data study). pointmaze-large's ENV@cpu is the 0.4.2 one. NF-HIQL's ENV@main
+# trains 3k steps (4k before), evaluated every 1.5k.
 _CONTEXT_ENCODER_POLICY = (
     "dict(value_hidden=(256, 256, 256), "
     "high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727, context_encoder=(256, 256, 256)), "
@@ -164,10 +165,10 @@ def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
         for env in _PRESET_ENVS["cpu"]:
             out[f"{env}@cpu-v0.3"] = out.pop(f"{env}@cpu")
             out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
-    if algo == "nfhiql":
         out[f"{ENV}@cpu-v0.4"] = out[f"{ENV}@cpu"]
+    if algo == "nfhiql":
         out[f"{ENV}@cpu"] = {**out[f"{ENV}@cpu"], "policy_kwargs": _CONTEXT_ENCODER_POLICY}
-    main = {"eval_episodes": 20, **({"n_timesteps": 6000, "eval_freq": 3000} if algo == "nfhiql" else {})}
+    main = {"eval_episodes": 20, **({"n_timesteps": 3000, "eval_freq": 1500} if algo == "nfhiql" else {})}
     out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
     return out
 
