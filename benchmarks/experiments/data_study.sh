@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The data-efficiency study at 50k gradient steps: NF-HIQL and HIQL on pointmaze-medium, 100% and 50% of the
-# episodes, 3 seeds, evaluations every 10k steps (20 episodes per task), CPUS threads per run.
+# episodes, 3 seeds, evaluations every 10k steps (20 episodes per task), CPUS threads per run. PRESET cpu-v0.4 is
+# the `@cpu` of 0.4.2-0.4.8 that the published study ran (since 0.4.9 NF-HIQL's `@cpu` has a context encoder).
 #
 # With CPUS=1 and AT_ONCE=1 (the defaults): one queue per algorithm, side by side, each on one CPU
 # (`--num-cpus 1`): HIQL's runs cost a sixth of NF-HIQL's, so a shared queue would leave HIQL waiting behind
@@ -19,10 +20,10 @@
 # (table.md, curves.png, unfinished runs included) and every run's evaluations are published there
 # (benchmarks/experiments/publish_study.py); commit RESULTS to carry the study to the next machine.
 #
-#     bash benchmarks/experiments/data_study.sh [PRESET=cpu] [OUT=benchmarks/out/study50k] [ALGOS="nfhiql hiql"] \
+#     bash benchmarks/experiments/data_study.sh [PRESET=cpu-v0.4] [OUT=benchmarks/out/study50k] [ALGOS="nfhiql hiql"] \
 #         [CPUS=1] [RESULTS=benchmarks/results/study50k_v0.4.3] [AT_ONCE=1]
 set -euo pipefail
-preset=${1:-cpu}
+preset=${1:-cpu-v0.4}
 out=${2:-benchmarks/out/study50k}
 algos=${3:-nfhiql hiql}
 cpus=${4:-1}
