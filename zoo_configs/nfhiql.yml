@@ -11,7 +11,7 @@
 #   it is ENV@cpu-v0.4. ENV@cpu-v0.3: the 0.4.1 entries.
 # ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry cut to 3k steps and 2 evaluations.
 #   Data generation, training and the evaluations fit in 15 minutes on a 2-core CPU, and at 3k steps this entry
-#   is at its early peak: 78-80% on 3 seeds, against 45-66% at 6k, before it climbs again (benchmarks/RESULTS.md).
+#   is at its early peak: 74-80% on 3 seeds, against 45-66% at 6k, before it climbs again (benchmarks/RESULTS.md).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 
