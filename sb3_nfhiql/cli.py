@@ -348,47 +348,6 @@ def train(args: argparse.Namespace) -> pathlib.Path:
     return run_dir
 
 
-def _algo_name_of_zip(path: pathlib.Path) -> Optional[str]:
-    """The registry name (``nfhiql``, ...) of the algorithm whose manifest a zip holds; None when it has none."""
-    import zipfile
-
-    from sb3_nfhiql.algos import ALGO_PATHS
-    from sb3_nfhiql.common import save_util
-
-    try:
-        with zipfile.ZipFile(path) as zf:
-            manifest = save_util.read_manifest(zf)
-    except (OSError, ValueError, zipfile.BadZipFile):
-        return None
-    by_class = {cls: name for name, (_, cls) in ALGO_PATHS.items()}
-    return by_class.get((manifest or {}).get("algorithm"))
-
-
-def load_model(algo: str, path: pathlib.Path, device: str = "auto", allow_pickle: bool = False) -> Any:
-    """Load a model zip with the algorithm ``algo``; a zip of another registered algorithm names the ``--algo``
-    that loads it.
-
-    :param algo: registry name of the algorithm
-    :param path: the zip
-    :param device: torch device
-    :param allow_pickle: load a zip without a manifest by unpickling it
-    """
-    from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.common.utils import CheckpointError
-
-    algo_cls = get_algo(algo)
-    if not path.is_file():
-        raise FileNotFoundError(f"--model: expected a model zip, found {'a folder' if path.is_dir() else 'no file'} "
-                                f"at {str(path)!r}")
-    try:
-        return algo_cls.load(path, device=device, allow_pickle=allow_pickle)
-    except CheckpointError as exc:
-        other = _algo_name_of_zip(path)
-        if other is not None and other != algo.lower():
-            raise CheckpointError(f"{exc} (on the command line: --algo {other})") from exc
-        raise
-
-
 def enjoy(args: argparse.Namespace) -> Any:
     """``sb3-nfhiql enjoy``: load a run's model (or ``--model``), check it against the env, evaluate it.
 
@@ -418,6 +377,8 @@ def enjoy(args: argparse.Namespace) -> Any:
         if config.exists():
             env_kwargs = dict((yaml.safe_load(config.read_text()) or {}).get("env_kwargs") or {})
     env_kwargs.update(cli_env_kwargs)
+    from sb3_nfhiql.algos import load_model
+
     model = load_model(args.algo, path, device=args.device, allow_pickle=args.allow_pickle)
     widths = {
         "observation": _space_width(model.observation_space, "observation"),
