@@ -134,6 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"TensorBoard folder (needs tensorboard: {TENSORBOARD_INSTALL})")
     train.add_argument("-params", "--hyperparams", type=str, nargs="+", default=None,
                        help="key:value overrides of the YAML entry")
+    train.add_argument("--precision", default=None, choices=["fp32", "bf16"],
+                       help="training precision: bf16 = bfloat16 matmuls with float32 weights (needs AVX512-BF16, "
+                       "AMX or a bfloat16 GPU); default: the YAML entry's, else fp32")
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     train.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation")
 
@@ -217,6 +220,11 @@ def train(args: argparse.Namespace) -> pathlib.Path:
                                                                 args.algo, env_id)
     conf = pathlib.Path(args.conf_file) if args.conf_file else default_config_path(args.algo)
     overrides = _kv(args.hyperparams, "-params")
+    if args.precision is not None:  # the flag is -params precision:VALUE by another name
+        if overrides.get("precision", args.precision) != args.precision:
+            raise ValueError(f"--precision: expected the value of -params precision ({overrides['precision']!r}) or "
+                             f"one of the two, found {args.precision!r}")
+        overrides["precision"] = args.precision
     hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
     cli_eval_env_kwargs = _kv(args.eval_env_kwargs, "--eval-env-kwargs")
     eval_env_kwargs = {**hp.env_kwargs, **cli_eval_env_kwargs}

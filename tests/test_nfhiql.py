@@ -13,6 +13,7 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_nfhiql import NFHIQL
+from sb3_nfhiql.common.precision import bf16_unsupported
 
 def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_dataset) -> None:
     model = small_model(small_point_dataset, policy_kwargs=dict(subgoal_update_interval=3))
@@ -50,10 +51,12 @@ def test_callbacks_inside_learn_without_env(small_point_dataset, tmp_path) -> No
     assert np.load(tmp_path / "evaluations.npz")["timesteps"].tolist() == [10, 20, 30]
 
 
-@pytest.mark.parametrize("matmul_precision", [None, "medium"])
-def test_value_ranks_states_by_temporal_distance(matmul_precision) -> None:
+@pytest.mark.parametrize("matmul_precision, precision", [(None, "fp32"), ("medium", "fp32"), (None, "bf16")])
+def test_value_ranks_states_by_temporal_distance(matmul_precision, precision) -> None:
     """docs/DESIGN.md: the value must really learn (the paper authors' code trains a constant V), also with
-    bfloat16 matmuls (on CPUs without them, "medium" runs in float32)."""
+    bfloat16 matmuls (on CPUs without them, "medium" runs in float32) and in mixed precision."""
+    if precision == "bf16" and bf16_unsupported(th.device("cpu")):
+        pytest.skip(bf16_unsupported(th.device("cpu")))
     th.manual_seed(0)
     ds = point_dataset(num_episodes=40, length=101, seed=1)
     model = NFHIQL(
@@ -62,6 +65,7 @@ def test_value_ranks_states_by_temporal_distance(matmul_precision) -> None:
         subgoal_steps=10,
         discount=0.95,
         matmul_precision=matmul_precision,
+        precision=precision,
         seed=0,
         policy_kwargs=dict(value_hidden=(128, 128), **{k: v for k, v in SMALL.items() if k != "value_hidden"}),
     )

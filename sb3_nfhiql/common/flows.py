@@ -24,6 +24,7 @@ from torch.nn import functional as F
 
 from sb3_nfhiql.common.heads import ConditionalHead, standard_normal_log_prob
 from sb3_nfhiql.common.networks import as_array, describes, export_mlp, mlp
+from sb3_nfhiql.common.precision import float32_region, upcast
 
 PERMUTATIONS = ("reverse", "random", "lu")
 
@@ -63,7 +64,8 @@ class AffineCoupling(nn.Module):
 
     def shift_and_log_scale(self, kept: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
         """Shift and (clamped) log-scale of the transformed coordinates, each ``[B, dim - dim // 2]``."""
-        shift, log_scale = self.net(torch.cat([kept, features], -1)).chunk(2, -1)
+        # float32 out of the net (a no-op in float32): log-determinants are float32 sums under bf16 autocast
+        shift, log_scale = upcast(self.net(torch.cat([kept, features], -1))).chunk(2, -1)
         if self.log_scale_bound is not None:
             log_scale = self.log_scale_bound * torch.tanh(log_scale / self.log_scale_bound)
         if self.training and log_scale.numel():  # logged in training only; an empty batch has no maximum
@@ -156,16 +158,18 @@ class LULinear(nn.Module):
         return self.lower.tril(-1) + self.eye, self.upper.triu(1) + torch.diag(self.log_diag.exp())
 
     def forward(self, u: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
-        lower, upper = self.factors()
-        y = u.index_select(-1, self.inverse_order)
-        # row vectors: solve x @ U^T @ L^T = y, one triangular system at a time
-        z = torch.linalg.solve_triangular(lower.T, y, upper=True, left=False, unitriangular=True)
-        x = torch.linalg.solve_triangular(upper.T, z, upper=False, left=False)
+        with float32_region(u):
+            lower, upper = self.factors()
+            y = u.index_select(-1, self.inverse_order)
+            # row vectors: solve x @ U^T @ L^T = y, one triangular system at a time
+            z = torch.linalg.solve_triangular(lower.T, y, upper=True, left=False, unitriangular=True)
+            x = torch.linalg.solve_triangular(upper.T, z, upper=False, left=False)
         return x, (-self.log_diag.sum()).expand(u.shape[0])
 
     def inverse(self, x: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
-        lower, upper = self.factors()
-        u = (x @ (lower @ upper).T).index_select(-1, self.order)
+        with float32_region(x):  # a [dim, dim] product: bfloat16 would only cost accuracy
+            lower, upper = self.factors()
+            u = (x @ (lower @ upper).T).index_select(-1, self.order)
         return u, self.log_diag.sum().expand(x.shape[0])
 
     def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:

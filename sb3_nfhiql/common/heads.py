@@ -18,6 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from sb3_nfhiql.common.networks import describes, export_mlp, mlp, reference_init_
+from sb3_nfhiql.common.precision import upcast
 from sb3_nfhiql.common.runtime import RUNTIME_STRATEGIES
 
 DETERMINISTIC_STRATEGIES = ("zero", "mode", "best_of_n", "temperature")
@@ -276,9 +277,10 @@ class DiagGaussianHead(ConditionalHead):
     def mean_and_log_std(self, context: Tensor) -> tuple[Tensor, Tensor]:
         """Mean ``[B, dim]`` and log std (``[B, dim]`` or ``[dim]``, broadcastable) at ``context``."""
         h = self.trunk(context)
-        mean = self.mean_layer(h)
+        # float32 out of the nets (a no-op in float32): the density is summed in float32 under bf16 autocast
+        mean = upcast(self.mean_layer(h))
         if self.log_std_layer is not None:
-            log_std = self.log_std_layer(h).clamp(*self.log_std_bounds)
+            log_std = upcast(self.log_std_layer(h)).clamp(*self.log_std_bounds)
             if log_std.numel():  # a shape check, not a tensor value: no host-device sync
                 self._last_max_log_std = log_std.detach().abs().amax()
         elif self.log_std is not None:
@@ -298,7 +300,7 @@ class DiagGaussianHead(ConditionalHead):
         return mean + z * log_std.exp(), standard_normal_log_prob(z) - log_std.expand_as(mean).sum(-1)
 
     def _zero(self, context: Tensor) -> Tensor:
-        return self.mean_layer(self.trunk(context))
+        return upcast(self.mean_layer(self.trunk(context)))
 
     def push(self, u: Tensor, context: Tensor) -> tuple[Tensor, Tensor]:
         mean, log_std = self.mean_and_log_std(context)

@@ -17,6 +17,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_nfhiql.common.precision import upcast
+
 
 def reference_bound(fan_in: int, fan_out: int, scale: float = 1.0) -> float:
     """``b = sqrt(3 scale / fan_avg)`` of OGBench's (flax's) variance-scaling uniform initialisation."""
@@ -188,7 +190,7 @@ class EnsembleMLP(nn.Module):
                         F.layer_norm(h, h.shape[-1:], self.ln_weights[i][m, 0], self.ln_biases[i][m, 0])
                         for m, h in enumerate(hs)
                     ]
-        return th.stack(hs)
+        return upcast(th.stack(hs))  # float32 out (a no-op in float32): TD targets are float32 under bf16 autocast
 
     def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
         """The NumPy spec of the ensemble: per layer ``i`` the members' stacked weights ``f"{prefix}.{i}.w"``
@@ -229,7 +231,7 @@ class GoalRep(nn.Module):
         self.net = mlp(obs_dim + goal_dim, hidden, rep_dim, layer_norm=layer_norm)
 
     def forward(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
-        return length_normalize(self.net(th.cat([obs, goal], dim=-1)))
+        return length_normalize(upcast(self.net(th.cat([obs, goal], dim=-1))))
 
 
 def length_normalize(h: th.Tensor, eps: float = 1e-6) -> th.Tensor:

@@ -32,6 +32,7 @@ from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.episodes import DatasetWarning, subsample_loaded, training_warnings
 from sb3_nfhiql.common.networks import polyak_update
 from sb3_nfhiql.common import save_util
+from sb3_nfhiql.common.precision import check_precision, training_autocast
 from sb3_nfhiql.common.utils import (
     CheckpointError,
     DatasetOnlyEnv,
@@ -70,6 +71,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     :param matmul_precision: float32 matmul precision while training (``torch.set_float32_matmul_precision``):
         ``"medium"`` computes matmuls in bfloat16 on CPUs with AMX/AVX512-BF16 and on CUDA, ``"high"`` in TF32
         on CUDA, ``"highest"`` in float32; None leaves torch's setting. Set for each gradient step only.
+    :param precision: ``"fp32"``, or ``"bf16"``: mixed precision, each step's forward pass under
+        ``torch.autocast`` to bfloat16 with float32 master weights, optimiser state and density algebra
+        (:mod:`sb3_nfhiql.common.precision`); refused on a device without bfloat16 hardware (a CPU needs
+        AVX512-BF16 or AMX). Evaluation and ``predict`` always run in float32
     :param keep_freed_memory: on Linux/glibc and the CPU, keep freed memory in the process for reuse from the first
         gradient step on (:func:`sb3_nfhiql.common.allocator.keep_freed_memory`, process-wide): the large
         temporaries of a step then stop page-faulting, 7-15% faster at the default sizes; the process keeps its
@@ -103,8 +108,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         verbose: int = 0,
         device: Union[th.device, str] = "auto",
         seed: Optional[int] = None,
+        precision: str = "fp32",
     ) -> None:
         check_matmul_precision(matmul_precision)
+        check_precision(precision)
         if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
             raise ValueError(f"batch_size: expected an integer >= 1, found {batch_size!r}")
         if max_grad_norm is not None and not max_grad_norm > 0:
@@ -131,8 +138,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(spaces.Box,),
         )
+        check_precision(precision, self.device)  # the hardware, now that the device is resolved
         self.batch_size = int(batch_size)
         self.sampling = sampling
+        self.precision = precision
         self.max_grad_norm = max_grad_norm
         self.compile_losses = compile_losses
         self.matmul_precision = matmul_precision
@@ -285,7 +294,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             self.policy.set_training_mode(True)
         loss_fn = self._loss_fn or self.compute_losses
         try:
-            loss, info = loss_fn(self.sampler.sample(self.batch_size))
+            with training_autocast(self.precision, self.device):
+                loss, info = loss_fn(self.sampler.sample(self.batch_size))
         except Exception as e:  # noqa: BLE001 - a compiler failure must not end a run
             if loss_fn is self.compute_losses:
                 raise
@@ -360,6 +370,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             self.set_dataset(self.dataset_source)
         if not (isinstance(total_timesteps, (int, np.integer)) and total_timesteps >= 0):
             raise ValueError(f"total_timesteps: expected an integer >= 0, found {total_timesteps!r}")
+        check_precision(getattr(self, "precision", "fp32"), self.device)  # a loaded zip's, on this machine
         if log_interval is None:  # rl-zoo's way of turning logging off
             log_interval = sys.maxsize
         if not (isinstance(log_interval, (int, np.integer)) and log_interval >= 1):

@@ -42,6 +42,8 @@ class GCBC(OfflineGoalAlgorithm):
     :param verbose: 0 silent, 1 info
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
+    :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
+        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCBCPolicy}
@@ -69,6 +71,7 @@ class GCBC(OfflineGoalAlgorithm):
         verbose: int = 0,
         device: Union[th.device, str] = "auto",
         seed: Optional[int] = None,
+        precision: str = "fp32",
         _init_setup_model: bool = True,
     ) -> None:
         sampling = GoalSampling(
@@ -95,6 +98,7 @@ class GCBC(OfflineGoalAlgorithm):
             verbose=verbose,
             device=device,
             seed=seed,
+            precision=precision,
         )
         self.discount = discount
         if _init_setup_model:

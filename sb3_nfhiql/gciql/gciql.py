@@ -57,6 +57,8 @@ class GCIQL(OfflineGoalAlgorithm):
     :param verbose: 0 silent, 1 info
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
+    :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
+        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCIQLPolicy}
@@ -91,6 +93,7 @@ class GCIQL(OfflineGoalAlgorithm):
         verbose: int = 0,
         device: Union[th.device, str] = "auto",
         seed: Optional[int] = None,
+        precision: str = "fp32",
         _init_setup_model: bool = True,
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
@@ -123,6 +126,7 @@ class GCIQL(OfflineGoalAlgorithm):
             verbose=verbose,
             device=device,
             seed=seed,
+            precision=precision,
         )
         self.discount, self.tau, self.expectile, self.alpha = discount, tau, expectile, alpha
         if _init_setup_model:

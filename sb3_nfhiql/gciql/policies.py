@@ -10,6 +10,7 @@ import torch as th
 
 from sb3_nfhiql.common.networks import EnsembleMLP, mlp
 from sb3_nfhiql.common.policies import FlatGoalPolicy
+from sb3_nfhiql.common.precision import upcast
 
 
 class GCIQLPolicy(FlatGoalPolicy):
@@ -47,7 +48,7 @@ class GCIQLPolicy(FlatGoalPolicy):
 
     def values(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
         """``V(s, g)`` from scaled inputs: ``(B,)``."""
-        return self.value(th.cat([obs, goal], dim=-1)).squeeze(-1)
+        return upcast(self.value(th.cat([obs, goal], dim=-1)).squeeze(-1))  # float32 out under bf16 autocast
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

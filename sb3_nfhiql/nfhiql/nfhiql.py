@@ -63,6 +63,8 @@ class NFHIQL(OfflineGoalAlgorithm):
     :param verbose: 0 silent, 1 info
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
+    :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
+        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFHIQLPolicy}
@@ -102,6 +104,7 @@ class NFHIQL(OfflineGoalAlgorithm):
         verbose: int = 0,
         device: Union[th.device, str] = "auto",
         seed: Optional[int] = None,
+        precision: str = "fp32",
         _init_setup_model: bool = True,
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
@@ -137,6 +140,7 @@ class NFHIQL(OfflineGoalAlgorithm):
             verbose=verbose,
             device=device,
             seed=seed,
+            precision=precision,
         )
         self.discount, self.tau, self.expectile = discount, tau, expectile
         self.high_alpha, self.low_alpha = high_alpha, low_alpha
