@@ -5,8 +5,10 @@
 
 1. Correctness: the CPU model's weights and one CPU-sampled batch go to the device; with full float32 matmuls
    (no TF32) the losses must agree to 1e-4 relative, and after one Adam step every parameter to 1e-4.
-2. Speed: median ms per gradient step (bare ``train_step``, after warm-up) for each matmul precision and with
-   and without ``torch.compile``; the projection to 1M updates (target: under 30 minutes on one H100, i.e.
+   The same batch through the device's bfloat16 autocast (``precision="bf16"``) must agree to 5% (bfloat16 keeps
+   ~3 significant digits in the matmuls; densities stay float32).
+2. Speed: median ms per gradient step (bare ``train_step``, after warm-up) for each matmul precision (and
+   ``bf16``, the mixed-precision mode) and with and without ``torch.compile``; the projection to 1M updates (target: under 30 minutes on one H100, i.e.
    at most 1.8 ms per update). The card's name goes with every figure.
 """
 
@@ -29,6 +31,7 @@ from speed import SIZES, build_model, timed  # noqa: E402
 
 from sb3_nfhiql import NFHIQL  # noqa: E402
 from sb3_nfhiql.common.buffers import HierarchicalBatch  # noqa: E402
+from sb3_nfhiql.common.precision import bf16_unsupported, training_autocast  # noqa: E402
 from sb3_nfhiql.common.utils import float32_matmul_precision  # noqa: E402
 
 # log key -> the name gpu_check reports it under
@@ -61,6 +64,11 @@ def check_correctness(size_name: str, device: str) -> dict[str, Any]:
         for key, name in LOSSES.items():
             a, b = float(info_cpu[key]), float(info_dev[key])
             out[name] = {"cpu": a, "device": b, "rel_diff": abs(a - b) / max(abs(a), 1e-8)}
+        if bf16_unsupported(dev.device) is None:
+            with training_autocast("bf16", dev.device):
+                _, info_bf16 = dev.compute_losses(batch_to(batch, dev.device))
+            out["bf16_rel_diff"] = {name: abs(float(info_bf16[key]) - float(info_dev[key])) / max(abs(float(info_dev[key])), 1e-8)
+                                    for key, name in LOSSES.items()}
         for model, loss in ((cpu, loss_cpu), (dev, loss_dev)):
             model._clip_and_step(loss)
     diffs = [
@@ -70,12 +78,16 @@ def check_correctness(size_name: str, device: str) -> dict[str, Any]:
     worst = max(diffs, key=lambda d: d[1])
     out["max_param_diff_after_step"] = {"name": worst[0], "value": worst[1]}
     out["ok"] = all(out[n]["rel_diff"] < 1e-4 for n in LOSSES.values()) and worst[1] < 1e-4
+    out["bf16_ok"] = all(d < 0.05 for d in out.get("bf16_rel_diff", {}).values()) if "bf16_rel_diff" in out else None
     return out
 
 
 def time_steps(size_name: str, device: str, precision: str, compiled: bool, steps: int) -> dict[str, Any]:
     model = build(size_name, device)
-    model.matmul_precision = precision
+    if precision == "bf16":  # the mixed-precision mode, not a float32 matmul precision
+        model.precision = "bf16"
+    else:
+        model.matmul_precision = precision
     t0 = time.perf_counter()
     if compiled:
         model._maybe_compile(10**9)
@@ -91,7 +103,9 @@ def main() -> None:
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--sizes", default="default", choices=list(SIZES))
     parser.add_argument("--steps", type=int, default=200, help="timed steps per configuration (median)")
-    parser.add_argument("--precisions", nargs="+", default=["highest", "high"])
+    parser.add_argument("--precisions", nargs="+", default=["highest", "high", "bf16"],
+                        choices=["highest", "high", "medium", "bf16"],
+                        help="float32 matmul precisions, and bf16: precision='bf16' (bfloat16 autocast)")
     parser.add_argument("--no-compile", action="store_true", help="skip the compiled configurations")
     parser.add_argument("--out", default="benchmarks/out/gpu_check.json")
     args = parser.parse_args()
@@ -100,8 +114,12 @@ def main() -> None:
     result["correctness"] = check_correctness(args.sizes, args.device)
     print(json.dumps(result["correctness"], indent=2), flush=True)
     result["timings"] = []
+    reason = bf16_unsupported(th.device(args.device))
+    precisions = [p for p in args.precisions if p != "bf16" or reason is None]
+    if len(precisions) < len(args.precisions):
+        print(f"bf16 skipped: {reason}", flush=True)
     for compiled in (False,) if args.no_compile else (False, True):
-        for precision in args.precisions:
+        for precision in precisions:
             row = time_steps(args.sizes, args.device, precision, compiled, args.steps)
             result["timings"].append(row)
             print(f"{card} | precision {precision} | compiled {compiled} | {row['ms_per_step']:.2f} ms/step | "

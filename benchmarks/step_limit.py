@@ -9,9 +9,10 @@ process.
 
 - GFLOP per step: ``torch.utils.flop_counter.FlopCounterMode`` around one eager float32 step (matmuls only;
   elementwise work is not counted, so the limit is a floor).
-- The GEMM rate: a float32 (and bfloat16) 256x256 @ 256x256 product at each thread count, timed in the same
-  process right before the steps; the limit is GFLOP / the float32 rate. A bf16 row's ratio is to the same float32
-  limit, so that it reads as a speed-up against the float32 floor.
+- The GEMM rate: a float32 (and bfloat16) 256x256 @ 256x256 product at the configuration's thread count, timed
+  right before each round's steps; the limit is GFLOP / the float32 rate, and "x limit" the median over rounds of
+  each round's ms / its own limit. A bf16 row's ratio is to the same float32 limit, so that it reads as a speed-up
+  against the float32 floor.
 - ms per step: ``model.train_step()`` (sampling, losses, backward, Adam, target update) on synthetic data of the
   env's widths with the entry's batch, networks and ``compile_losses`` (``--compile on|off`` overrides it). Every
   configuration runs ``--steps`` steps per round, configurations in turn, ``--rounds`` rounds; the figure is the
@@ -118,47 +119,51 @@ def measure(
             th.set_num_threads(threads[0])
             models[(algo, precision)] = build(algo, entry, precision, compile_losses)
         gflop[algo] = step_gflop(models[(algo, precisions[0])])
-    rates = {}
     for t in threads:
         th.set_num_threads(t)
-        rates[t] = (gemm_gflops(th.float32), gemm_gflops(th.bfloat16))
-        for algo, precision in models:
+        for model in models.values():
             for _ in range(warmup):  # compiles, if it recompiles for this thread count, and warms the caches
-                models[(algo, precision)].train_step()
+                model.train_step()
+    # Each configuration's steps right after their own GEMM calibration: this VM's speed drifts within seconds, and
+    # only a ratio taken in the same seconds holds.
     ms: dict[tuple[str, int, str], list[float]] = {c: [] for c in configs}
+    rates: dict[tuple[str, int, str], list[tuple[float, float]]] = {c: [] for c in configs}
     for _ in range(rounds):
         for algo, t, precision in configs:
             th.set_num_threads(t)
+            rates[(algo, t, precision)].append((gemm_gflops(th.float32, iters=50), gemm_gflops(th.bfloat16, iters=50)))
             ms[(algo, t, precision)].append(median_ms(models[(algo, precision)].train_step, steps))
     rows = []
     for algo, t, precision in configs:
-        fp32_rate, bf16_rate = rates[t]
-        limit = 1000 * gflop[algo] / fp32_rate
-        step = statistics.median(ms[(algo, t, precision)])
+        key = (algo, t, precision)
         model = models[(algo, precision)]
+        ratios = [step / (1000 * gflop[algo] / fp32) for step, (fp32, _) in zip(ms[key], rates[key])]
+        fp32_rate = statistics.median(r[0] for r in rates[key])
         rows.append({
             "entry": entry, "algo": algo, "threads": t, "precision": precision,
             "compiled": model._loss_fn is not None, "batch_size": model.batch_size,
             "params": sum(p.numel() for p in model.policy.parameters() if p.requires_grad),
-            "gflop_per_step": gflop[algo], "gemm_gflops_fp32": fp32_rate, "gemm_gflops_bf16": bf16_rate,
-            "limit_ms": limit, "ms_per_step": step, "ms_min": min(ms[(algo, t, precision)]),
-            "ms_max": max(ms[(algo, t, precision)]), "x_limit": step / limit, "rounds": rounds, "steps": steps,
+            "gflop_per_step": gflop[algo], "gemm_gflops_fp32": fp32_rate,
+            "gemm_gflops_bf16": statistics.median(r[1] for r in rates[key]),
+            "limit_ms": 1000 * gflop[algo] / fp32_rate, "ms_per_step": statistics.median(ms[key]),
+            "ms_min": min(ms[key]), "ms_max": max(ms[key]), "x_limit": statistics.median(ratios),
+            "x_limit_min": min(ratios), "x_limit_max": max(ratios), "rounds": rounds, "steps": steps,
         })
-    for (algo, t, precision) in configs:
-        if precision != "fp32" and "fp32" in precisions:
-            row = next(r for r in rows if (r["algo"], r["threads"], r["precision"]) == (algo, t, precision))
-            base = next(r for r in rows if (r["algo"], r["threads"], r["precision"]) == (algo, t, "fp32"))
-            row["speedup_vs_fp32"] = base["ms_per_step"] / row["ms_per_step"]
+    for row in rows:
+        base = [r for r in rows if (r["algo"], r["threads"], r["precision"]) == (row["algo"], row["threads"], "fp32")]
+        if row["precision"] != "fp32" and base:
+            row["speedup_vs_fp32"] = base[0]["ms_per_step"] / row["ms_per_step"]
     return rows
 
 
 def table(rows: list[dict[str, Any]]) -> None:
     print_table(
         ["algo", "threads", "precision", "compiled", "GFLOP/step", "GEMM GFLOP/s (fp32 / bf16)", "limit (ms)",
-         "ms/step (range)", "x limit", "x fp32"],
+         "ms/step (range)", "x limit (range)", "x fp32"],
         [[r["algo"], r["threads"], r["precision"], "yes" if r["compiled"] else "no", f"{r['gflop_per_step']:.2f}",
           f"{r['gemm_gflops_fp32']:.0f} / {r['gemm_gflops_bf16']:.0f}", f"{r['limit_ms']:.1f}",
-          f"{r['ms_per_step']:.1f} ({r['ms_min']:.1f}-{r['ms_max']:.1f})", f"{r['x_limit']:.2f}",
+          f"{r['ms_per_step']:.1f} ({r['ms_min']:.1f}-{r['ms_max']:.1f})",
+          f"{r['x_limit']:.2f} ({r['x_limit_min']:.2f}-{r['x_limit_max']:.2f})",
           f"{r['speedup_vs_fp32']:.2f}" if "speedup_vs_fp32" in r else ""] for r in rows],
     )
 

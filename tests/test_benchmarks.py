@@ -6,6 +6,8 @@ import json
 import pathlib
 import sys
 
+import pytest
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 
 from compare import bootstrap_interval, report, report_rows, unfinished_runs  # noqa: E402
@@ -207,3 +209,26 @@ def test_study_carried_between_machines(tmp_path) -> None:
     assert sorted(p.name for p in (committed / "evaluations").iterdir()) == ["hiql_f1_s0.npz", "nfhiql_f0.5_s2.npz"]
     with np.load(committed / "evaluations" / "nfhiql_f0.5_s2.npz") as data:
         assert data["timesteps"].tolist() == [10]
+
+
+def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
+    """benchmarks/step_limit.py on the HIQL @cpu entry: its FLOPs per step (fixed by the entry's sizes), the limit
+    from the measured GEMM rate, and ratios that follow from both; bf16 refused by the parser where unsupported."""
+    import step_limit
+
+    from sb3_nfhiql.common import precision
+
+    out = tmp_path / "rows.json"
+    step_limit.main(["--entry", "pointmaze-medium-navigate-v0@cpu", "--algos", "hiql", "--threads", "1",
+                     "--precisions", "fp32", "--rounds", "2", "--steps", "1", "--compile", "off", "--out", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["gflop_per_step"] == pytest.approx(0.2907, abs=1e-3)  # batch 256, 3x256 value, goal_rep and actors
+    assert row["limit_ms"] == pytest.approx(1000 * row["gflop_per_step"] / row["gemm_gflops_fp32"])
+    assert row["x_limit_min"] <= row["x_limit"] <= row["x_limit_max"] and not row["compiled"]
+    assert "| hiql | 1 | fp32 | no | 0.29 |" in capsys.readouterr().out
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: {})
+    with pytest.raises(SystemExit):
+        step_limit.main(["--precisions", "bf16"])
+    assert "--precisions bf16: " in capsys.readouterr().err
+    with pytest.raises(ValueError, match="--entry: expected an env id of"):
+        step_limit.env_widths("humanoidmaze-medium-navigate-v0")
