@@ -274,7 +274,9 @@ def report(out: pathlib.Path) -> str:
                 vals = cell(a, task, fraction)[0] or [0.0]
                 means.append(statistics.mean(vals))
                 sds.append(statistics.stdev(vals) if len(vals) > 1 else 0.0)
-            ax.bar(np.arange(len(algos)) + i * width, means, width, yerr=sds, capsize=3, label=f"{int(100 * fraction)}%")
+            ax.bar(
+                np.arange(len(algos)) + i * width, means, width, yerr=sds, capsize=3, label=f"{int(100 * fraction)}%"
+            )
         ax.set_xticks(np.arange(len(algos)) + width * (len(fractions) - 1) / 2, [a.upper() for a in algos])
         ax.set_ylabel("success (%)")
         ax.set_title(task)

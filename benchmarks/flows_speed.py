@@ -157,7 +157,8 @@ def main() -> None:
     print("\n" + header + "\n|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['head']} | {r['dim']} | {r['params_k']:.0f} | {r['step_ms']:.1f} | {r['step_iqr_ms']:.1f} | {r['step_min_ms']:.1f} "
+            f"| {r['head']} | {r['dim']} | {r['params_k']:.0f} | {r['step_ms']:.1f} | {r['step_iqr_ms']:.1f} "
+            f"| {r['step_min_ms']:.1f} "
             f"| {r['step_vs_gaussian']:.2f}x "
             f"| {r['latency_zero_ms']:.2f} | {r['latency_best_of_n_ms']:.2f} |"
         )

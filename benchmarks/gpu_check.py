@@ -10,7 +10,7 @@
 2. Speed: median ms per gradient step (bare ``train_step``, after warm-up) for each matmul precision (and
    ``bf16``, the mixed-precision mode) and with and without ``torch.compile``; the projection to 1M updates (target: under 30 minutes on one H100, i.e.
    at most 1.8 ms per update). The card's name goes with every figure.
-"""
+"""  # noqa: E501 - the --help text (RawDescriptionHelpFormatter), printed as written
 
 from __future__ import annotations
 
@@ -27,12 +27,12 @@ import torch as th
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from speed import SIZES, build_model, timed  # noqa: E402
-
 from sb3_nfhiql import NFHIQL  # noqa: E402
 from sb3_nfhiql.common.buffers import HierarchicalBatch  # noqa: E402
 from sb3_nfhiql.common.precision import bf16_unsupported, training_autocast  # noqa: E402
 from sb3_nfhiql.common.utils import float32_matmul_precision  # noqa: E402
+
+from speed import SIZES, build_model, timed  # noqa: E402
 
 # log key -> the name gpu_check reports it under
 LOSSES = {
@@ -67,8 +67,10 @@ def check_correctness(size_name: str, device: str) -> dict[str, Any]:
         if bf16_unsupported(dev.device) is None:
             with training_autocast("bf16", dev.device):
                 _, info_bf16 = dev.compute_losses(batch_to(batch, dev.device))
-            out["bf16_rel_diff"] = {name: abs(float(info_bf16[key]) - float(info_dev[key])) / max(abs(float(info_dev[key])), 1e-8)
-                                    for key, name in LOSSES.items()}
+            out["bf16_rel_diff"] = {
+                name: abs(float(info_bf16[key]) - float(info_dev[key])) / max(abs(float(info_dev[key])), 1e-8)
+                for key, name in LOSSES.items()
+            }
         for model, loss in ((cpu, loss_cpu), (dev, loss_dev)):
             model._clip_and_step(loss)
     diffs = [

@@ -69,7 +69,9 @@ def faults() -> None:
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     ms = median_ms(step, iters=10, warmup=0)
     per_round = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10
-    print(f"faults: four 12 MiB temporaries per round: {per_round:.0f} minor faults and {ms:.2f} ms per round", flush=True)
+    print(
+        f"faults: four 12 MiB temporaries per round: {per_round:.0f} minor faults and {ms:.2f} ms per round", flush=True
+    )
 
 
 def _ensemble_baddbmm(ens: EnsembleMLP, x: th.Tensor) -> th.Tensor:
@@ -118,7 +120,10 @@ def chunks() -> None:
 def fused() -> None:
     x, w, b = th.randn(6144, 512), th.randn(512, 512) * 0.04, th.randn(512)
     with th.no_grad():
-        results = {"eager linear + gelu": median_ms(lambda: F.gelu(F.linear(x, w, b))), "matmul alone": median_ms(lambda: x @ w.T)}
+        results = {
+            "eager linear + gelu": median_ms(lambda: F.gelu(F.linear(x, w, b))),
+            "matmul alone": median_ms(lambda: x @ w.T),
+        }
         try:
             op = th.ops.mkldnn._linear_pointwise
             op(x, w, b, "gelu", [None], "none")
@@ -162,9 +167,9 @@ def numpy_calls() -> None:
 
 
 def actors() -> None:
-    from speed import build_model
-
     from sb3_nfhiql.deploy import NumpyPolicy
+
+    from speed import build_model
 
     policy = NumpyPolicy.from_policy(build_model("hiql", "default", th.device("cpu")))
     rng = np.random.default_rng(0)

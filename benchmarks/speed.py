@@ -13,7 +13,7 @@ call (deterministic, so on the CPU the NumPy pass on the live weights); "torch p
 Absolute times drift on a shared machine: the ratio to the calibration matmul (1024x512 @ 512x512, float32),
 timed right before each step (``paired``), is the figure to compare. The calibration always runs at full float32 precision,
 whatever ``--matmul-precision`` the models train at.
-"""
+"""  # noqa: E501 - the --help text (RawDescriptionHelpFormatter), printed as written
 
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ import platform
 import statistics
 import tempfile
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -37,9 +38,13 @@ from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 
 SIZES = {
     # OGBench's defaults at antmaze-medium shapes.
-    "default": dict(obs_dim=29, act_dim=8, batch_size=1024, hidden=(512, 512, 512), flow=dict(n_couplings=4, hidden=(256, 256))),
+    "default": dict(
+        obs_dim=29, act_dim=8, batch_size=1024, hidden=(512, 512, 512), flow=dict(n_couplings=4, hidden=(256, 256))
+    ),
     # zoo_configs' CPU entries at pointmaze shapes.
-    "cpu": dict(obs_dim=2, act_dim=2, batch_size=256, hidden=(256, 256, 256), flow=dict(n_couplings=4, hidden=(128, 128))),
+    "cpu": dict(
+        obs_dim=2, act_dim=2, batch_size=256, hidden=(256, 256, 256), flow=dict(n_couplings=4, hidden=(128, 128))
+    ),
 }
 
 
@@ -133,7 +138,8 @@ def interleaved(
             ratios[key].append(step_ms / calib_ms)
     return [
         {"algo": a, "size": size_name, "matmul_precision": p, "compiled": c, "repeats": repeats, "steps": steps,
-         "ms_per_step": statistics.median(times[(a, p, c)]), "calib_matmuls_per_step": statistics.median(ratios[(a, p, c)]),
+         "ms_per_step": statistics.median(times[(a, p, c)]),
+         "calib_matmuls_per_step": statistics.median(ratios[(a, p, c)]),
          "calib_matmuls_min": min(ratios[(a, p, c)]), "calib_matmuls_max": max(ratios[(a, p, c)]),
          "calib_ms": statistics.median(calibs)}
         for (a, p, c) in models
@@ -178,9 +184,11 @@ def measure(
         exported = NumpyPolicy(export_numpy(model, pathlib.Path(tmp) / "policy.npz"))
     numpy_1 = 1000 * statistics.median(timed(lambda: exported.predict(one), 300, 30, th.device("cpu")))
     return {
-        "algo": algo, "size": size_name, "compiled": compile_losses, "compile_seconds": compile_s, "matmul_precision": precision,
+        "algo": algo, "size": size_name, "compiled": compile_losses, "compile_seconds": compile_s,
+        "matmul_precision": precision,
         "batch_size": size["batch_size"], "ms_per_step": step, "ms_per_step_learn": learn,
-        "calib_ms": calib, "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop, "gflops": gflop / (step / 1000),
+        "calib_ms": calib, "calib_matmuls_per_step": step / calib, "gflop_per_step": gflop,
+        "gflops": gflop / (step / 1000),
         "sampler_ms": sampler, "predict_1_ms": predict_1, "predict_64_ms": predict_64, "numpy_predict_1_ms": numpy_1,
         "torch_predict_1_ms": torch_1, "torch_predict_64_ms": torch_64,
     }
@@ -253,7 +261,8 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--compile", action="store_true", help="torch.compile the losses (compile time reported)")
     parser.add_argument(
-        "--matmul-precision", default="highest", choices=MATMUL_PRECISIONS, help="the models' matmul_precision while training"
+        "--matmul-precision", default="highest", choices=MATMUL_PRECISIONS,
+        help="the models' matmul_precision while training",
     )
     parser.add_argument("--out", default="benchmarks/out/speed.json")
     parser.add_argument("--interleave", type=int, default=0, metavar="R",
@@ -271,8 +280,11 @@ def main() -> None:
         th.set_num_threads(args.threads[0])
         rows = predict_rounds(args.algos, args.sizes[0], args.predict_rounds,
                               subgoal_update_interval=args.subgoal_update_interval)
-        print_table(["algo", "size", "subgoal update interval", "path", "ms per call (median of round medians, min-max)"], [
-            [r["algo"], r["size"], r["subgoal_update_interval"], r["path"], f"{r['ms']:.3f} ({r['ms_min']:.3f}-{r['ms_max']:.3f})"]
+        print_table([
+            "algo", "size", "subgoal update interval", "path", "ms per call (median of round medians, min-max)"
+        ], [
+            [r["algo"], r["size"], r["subgoal_update_interval"], r["path"],
+             f"{r['ms']:.3f} ({r['ms_min']:.3f}-{r['ms_max']:.3f})"]
             for r in rows
         ])
         write_json(args.out, rows, threads=args.threads[0])
@@ -281,7 +293,9 @@ def main() -> None:
         th.set_num_threads(args.threads[0])
         compiled = [False, True] if args.compile else [False]
         rows = interleaved(args.algos, args.sizes[0], args.precisions, compiled, args.interleave, args.steps, device)
-        print_table(["algo", "size", "matmul precision", "compiled", "ms/step", "calib matmuls (median, min-max over rounds)"], [
+        print_table([
+            "algo", "size", "matmul precision", "compiled", "ms/step", "calib matmuls (median, min-max over rounds)"
+        ], [
             [r["algo"], r["size"], r["matmul_precision"], "yes" if r["compiled"] else "no", f"{r['ms_per_step']:.1f}",
              f"{r['calib_matmuls_per_step']:.1f} ({r['calib_matmuls_min']:.1f}-{r['calib_matmuls_max']:.1f})"]
             for r in rows
@@ -297,21 +311,26 @@ def main() -> None:
                 row.update(threads=threads, device=str(device))
                 rows.append(row)
                 print(
-                    f"{algo:8s} {size:7s} {args.matmul_precision} thr={threads} step {row['ms_per_step']:7.1f} ms (learn {row['ms_per_step_learn']:7.1f})"
-                    f" = {row['calib_matmuls_per_step']:6.1f} calib ({row['calib_ms']:.2f} ms), {row['gflops']:5.1f} GFLOP/s,"
+                    f"{algo:8s} {size:7s} {args.matmul_precision} thr={threads} step {row['ms_per_step']:7.1f} ms"
+                    f" (learn {row['ms_per_step_learn']:7.1f})"
+                    f" = {row['calib_matmuls_per_step']:6.1f} calib ({row['calib_ms']:.2f} ms),"
+                    f" {row['gflops']:5.1f} GFLOP/s,"
                     f" predict 1/64: {row['predict_1_ms']:.2f}/{row['predict_64_ms']:.2f} ms (torch pass"
-                    f" {row['torch_predict_1_ms']:.2f}/{row['torch_predict_64_ms']:.2f}, exported 1: {row['numpy_predict_1_ms']:.2f}),"
+                    f" {row['torch_predict_1_ms']:.2f}/{row['torch_predict_64_ms']:.2f},"
+                    f" exported 1: {row['numpy_predict_1_ms']:.2f}),"
                     f" sampler {row['sampler_ms']:.3f} ms",
                     flush=True,
                 )
     print()
     print_table(
-        ["algo", "size", "compiled", "matmul precision", "threads", "ms/step", "ms/step (learn)", "calib matmuls", "GFLOP/step",
-         "GFLOP/s", "predict 1 (ms)", "predict 64 (ms)", "torch pass 1 / 64 (ms)", "exported 1 (ms)", "sampler (ms)"],
-        [[r["algo"], r["size"], "yes" if r["compiled"] else "no", r["matmul_precision"], r["threads"], f"{r['ms_per_step']:.1f}",
-          f"{r['ms_per_step_learn']:.1f}", f"{r['calib_matmuls_per_step']:.1f}", f"{r['gflop_per_step']:.1f}", f"{r['gflops']:.0f}",
-          f"{r['predict_1_ms']:.2f}", f"{r['predict_64_ms']:.2f}", f"{r['torch_predict_1_ms']:.2f} / {r['torch_predict_64_ms']:.2f}",
-          f"{r['numpy_predict_1_ms']:.2f}", f"{r['sampler_ms']:.3f}"] for r in rows],
+        ["algo", "size", "compiled", "matmul precision", "threads", "ms/step", "ms/step (learn)", "calib matmuls",
+         "GFLOP/step", "GFLOP/s", "predict 1 (ms)", "predict 64 (ms)", "torch pass 1 / 64 (ms)", "exported 1 (ms)",
+         "sampler (ms)"],
+        [[r["algo"], r["size"], "yes" if r["compiled"] else "no", r["matmul_precision"], r["threads"],
+          f"{r['ms_per_step']:.1f}", f"{r['ms_per_step_learn']:.1f}", f"{r['calib_matmuls_per_step']:.1f}",
+          f"{r['gflop_per_step']:.1f}", f"{r['gflops']:.0f}", f"{r['predict_1_ms']:.2f}", f"{r['predict_64_ms']:.2f}",
+          f"{r['torch_predict_1_ms']:.2f} / {r['torch_predict_64_ms']:.2f}", f"{r['numpy_predict_1_ms']:.2f}",
+          f"{r['sampler_ms']:.3f}"] for r in rows],
     )
     write_json(args.out, rows)
 

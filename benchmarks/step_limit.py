@@ -29,17 +29,18 @@ import statistics
 import sys
 import time
 import warnings
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import torch as th
 from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from speed import print_table, synthetic_dataset  # noqa: E402
-
 from sb3_nfhiql.algos import get_algo  # noqa: E402
 from sb3_nfhiql.common.precision import PRECISIONS, bf16_unsupported  # noqa: E402
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams  # noqa: E402
+
+from speed import print_table, synthetic_dataset  # noqa: E402
 
 # Observation and action widths of the envs the zoo files name (OGBench's), so that no env is built. The synthetic
 # data's goals are its observations, as in OGBench's goal-conditioned agents.
@@ -170,7 +171,9 @@ def table(rows: list[dict[str, Any]]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--entry", default="pointmaze-medium-navigate-v0@cpu", help="ENV or ENV@PRESET of the zoo files")
+    parser.add_argument(
+        "--entry", default="pointmaze-medium-navigate-v0@cpu", help="ENV or ENV@PRESET of the zoo files"
+    )
     parser.add_argument("--algos", nargs="+", default=["nfhiql"], help="registry names (each reads its zoo file)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--precisions", nargs="+", default=list(PRECISIONS), choices=PRECISIONS)

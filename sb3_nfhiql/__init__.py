@@ -15,6 +15,7 @@ else:
     _TORCH = True
 
 if _TORCH:
+    from sb3_nfhiql.common import sources
     from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
     from sb3_nfhiql.common.flows import ConditionalRealNVP
     from sb3_nfhiql.common.heads import DiagGaussianHead
@@ -27,8 +28,6 @@ if _TORCH:
 
     # The composition root: common/ resolves env ids and dataset names through what is installed here, so that it
     # imports nothing above itself (docs/DESIGN.md, "Layers").
-    from sb3_nfhiql.common import sources
-
     sources.install(dataset_loader="sb3_nfhiql.datasets:load_dataset", env_maker="sb3_nfhiql.envs:make_goal_env")
 
 # Environment code imports MuJoCo and OGBench: loaded on first use so that training alone stays light.

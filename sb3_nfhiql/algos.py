@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 import pathlib
-from typing import Any, Optional
+from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
@@ -27,7 +27,7 @@ def get_algo(name: str) -> type[BaseAlgorithm]:
     return getattr(importlib.import_module(module), cls)
 
 
-def algo_name_of_zip(path: pathlib.Path) -> Optional[str]:
+def algo_name_of_zip(path: pathlib.Path) -> str | None:
     """The registry name (``nfhiql``, ...) of the algorithm whose manifest a zip holds; None when it has none."""
     import zipfile
 

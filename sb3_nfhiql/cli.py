@@ -17,55 +17,56 @@ import pathlib
 import shutil
 import sys
 import time
-from typing import Any, NoReturn, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any, NoReturn
 
 import yaml
 
 from sb3_nfhiql.cli_checks import (  # noqa: F401 - the command line's public names stay importable from here
-    add_debug,
-    MissingExtraError,
-    error_line,
-    debug_requested,
-    run_reporting_errors,
-    quiet_third_party_notices,
-    _check_int,
-    _check_device,
-    _check_folder,
-    _set_threads,
-    _kv,
-    require_tensorboard,
-    _space_width,
-    goal_env_widths,
-    check_widths,
-    eval_settings,
-    PROG,
-    DEFAULT_ENV,
-    DEFAULT_ALGO,
     DEBUG_ENV_VAR,
+    DEFAULT_ALGO,
+    DEFAULT_ENV,
+    PROG,
     TENSORBOARD_INSTALL,
     USER_ERRORS,
-
+    MissingExtraError,
+    _check_device,
+    _check_folder,
+    _check_int,
+    _kv,
+    _set_threads,
+    _space_width,
+    add_debug,
+    check_widths,
+    debug_requested,
+    error_line,
+    eval_settings,
+    goal_env_widths,
+    quiet_third_party_notices,
+    require_tensorboard,
+    run_reporting_errors,
 )
 from sb3_nfhiql.runs import (  # noqa: F401
-    _run_ids,
-    next_run_dir,
-    claim_run_dir,
-    holds_saved_model,
     _discard_run_dir,
-    model_file_name,
-    find_run_dir,
-    success_table,
-    plot_runs,
     _plain,
     _run_config,
+    _run_ids,
+    claim_run_dir,
+    find_run_dir,
+    holds_saved_model,
+    model_file_name,
+    next_run_dir,
+    plot_runs,
+    success_table,
     with_resumed_flags,
 )
+
 
 # ---- parser ------------------------------------------------------------------------------------------------
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Defaults in the help, except None and False, whose meaning the help text itself says."""
 
-    def _get_help_string(self, action: argparse.Action) -> Optional[str]:
+    def _get_help_string(self, action: argparse.Action) -> str | None:
         # Identity, not equality: a default of 0 (``--seed``) is shown, though 0 == False.
         if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
             return action.help
@@ -253,7 +254,7 @@ def train(args: argparse.Namespace) -> pathlib.Path:
 
     # 3. The dataset, checked against the env: a dataset of another env would train, save and then crash at the
     # first evaluation.
-    source_path: Optional[str] = None
+    source_path: str | None = None
     if isinstance(source, str) and source in BUILTIN_DATASETS and not pathlib.Path(source).exists():
         # Generated on first use, by as many processes as there are cores.
         source_path = str(builtin_dataset_path(source, num_episodes=episodes, n_workers=min(os.cpu_count() or 1, 4),
@@ -281,8 +282,8 @@ def train(args: argparse.Namespace) -> pathlib.Path:
 
     # 5. Training starts: the run folder exists from here on, and goes away again if nothing was saved in it.
     run_dir, created = (resume[0].parent, []) if resume else claim_run_dir(args.log_folder, args.algo, env_id)
-    tb_dir: Optional[pathlib.Path] = None
-    logger: Optional[Logger] = None
+    tb_dir: pathlib.Path | None = None
+    logger: Logger | None = None
     try:
         params_dir = run_dir / env_id
         params_dir.mkdir(parents=True, exist_ok=True)
@@ -450,7 +451,7 @@ def _dispatch(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """The ``sb3-nfhiql`` command; its exit status (2 after an input error, reported in one line on stderr).
 
     :param argv: the arguments (default ``sys.argv[1:]``)

@@ -8,7 +8,8 @@ import os
 import pathlib
 import sys
 import warnings
-from typing import Any, Callable, Optional, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -102,7 +103,7 @@ def quiet_third_party_notices() -> None:
 
 
 # ---- checks ------------------------------------------------------------------------------------------------
-def _check_int(flag: str, value: Optional[int], minimum: int) -> None:
+def _check_int(flag: str, value: int | None, minimum: int) -> None:
     # argparse has made it an int; what it cannot know is the range (a 0 would otherwise be read as "unset").
     if value is not None and value < minimum:
         raise ValueError(f"{flag}: expected an integer >= {minimum}, found {value}")
@@ -140,7 +141,7 @@ def _check_folder(flag: str, folder: str) -> None:
             return
 
 
-def _set_threads(threads: Optional[int]) -> None:
+def _set_threads(threads: int | None) -> None:
     _check_int("--threads", threads, 1)
     if threads is not None:
         import torch as th
@@ -148,7 +149,7 @@ def _set_threads(threads: Optional[int]) -> None:
         th.set_num_threads(threads)
 
 
-def _kv(items: Optional[list[str]], flag: str) -> dict[str, Any]:
+def _kv(items: list[str] | None, flag: str) -> dict[str, Any]:
     from sb3_nfhiql.hyperparams import HyperparamsError, parse_overrides
 
     for item in items or []:
@@ -171,7 +172,7 @@ def require_tensorboard(folder: str) -> None:
         ) from exc
 
 
-def _space_width(space: Any, key: Optional[str] = None) -> Optional[int]:
+def _space_width(space: Any, key: str | None = None) -> int | None:
     from gymnasium import spaces
 
     if key is not None:
@@ -182,7 +183,7 @@ def _space_width(space: Any, key: Optional[str] = None) -> Optional[int]:
     return int(np.prod(shape)) if shape else None
 
 
-def goal_env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Optional[int]]:
+def goal_env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, int | None]:
     """The observation, goal and action widths of the goal env ``env_id`` (made once, then closed).
 
     :param env_id: goal env id
@@ -211,8 +212,8 @@ def goal_env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Option
             env.close()
 
 
-def check_widths(kind: str, what: str, found: dict[str, Optional[int]], env_id: str,
-                 env: dict[str, Optional[int]]) -> None:
+def check_widths(kind: str, what: str, found: dict[str, int | None], env_id: str,
+                 env: dict[str, int | None]) -> None:
     """Raise ``ValueError`` naming every width of ``what`` (a dataset or a model) that differs from the env's.
 
     :param kind: ``"dataset"`` or ``"model"``, as the message names the found widths

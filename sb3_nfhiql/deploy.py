@@ -20,12 +20,16 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
-from sb3_nfhiql.common.runtime import FORMAT_VERSION, READABLE_VERSIONS, NumpyPolicy
-from sb3_nfhiql.common.runtime import _normal_cdf  # noqa: F401  (benchmarks/ops.py times it from here)
+from sb3_nfhiql.common.runtime import (
+    FORMAT_VERSION,
+    READABLE_VERSIONS,
+    NumpyPolicy,
+    _normal_cdf,  # noqa: F401  (benchmarks/ops.py times it from here)
+)
 
 __all__ = ["FORMAT_VERSION", "READABLE_VERSIONS", "NumpyPolicy", "export_numpy", "policy_spec"]
 
@@ -56,7 +60,7 @@ def policy_spec(model: Any, copy: bool = True) -> tuple[dict[str, Any], dict[str
     return exported
 
 
-def export_numpy(model: Any, path: Union[str, os.PathLike]) -> str:
+def export_numpy(model: Any, path: str | os.PathLike) -> str:
     """Write the deterministic policy of an NFHIQL / HIQL / GCIQL / NFGCIQL / GCBC model (or its policy) to ``path``.
 
     :param model: a trained algorithm or its policy

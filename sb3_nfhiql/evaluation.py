@@ -1,4 +1,5 @@
-"""Goal-reaching evaluation with OGBench's protocol (5 tasks, a time limit per env, success at the goal), and a callback that runs it during training.
+"""Goal-reaching evaluation with OGBench's protocol (5 tasks, a time limit per env, success at the goal), and a
+callback that runs it during training.
 
 For each task id, ``episodes_per_task`` episodes are run in a VecEnv of ``n_envs`` goal envs pinned to that task
 (:func:`sb3_nfhiql.envs.make_goal_env` injects the task on every reset, auto-resets included). The episodes are
@@ -14,7 +15,7 @@ import pathlib
 import time
 import warnings
 from collections.abc import Sequence
-from typing import Any, Optional, Union
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -92,9 +93,9 @@ def _run_task(
     vec_env: VecEnv,
     episodes: int,
     deterministic: bool,
-    seed: Optional[int],
+    seed: int | None,
     record: bool,
-    progress: Optional[Any],
+    progress: Any | None,
 ) -> tuple[list[bool], list[int], list[float], list[np.ndarray]]:
     n_envs = vec_env.num_envs
     counts = np.zeros(n_envs, dtype=int)
@@ -154,11 +155,11 @@ def evaluate_goal_reaching(
     episodes_per_task: int = 50,
     deterministic: bool = True,
     n_envs: int = 1,
-    seed: Optional[int] = 0,
-    env_kwargs: Optional[dict[str, Any]] = None,
+    seed: int | None = 0,
+    env_kwargs: dict[str, Any] | None = None,
     progress_bar: bool = False,
-    render_video_dir: Optional[Union[str, os.PathLike]] = None,
-    vec_env_cls: Optional[type[VecEnv]] = None,
+    render_video_dir: str | os.PathLike | None = None,
+    vec_env_cls: type[VecEnv] | None = None,
     video_fps: int = 30,
 ) -> GoalEvalResult:
     """Success rate of ``model`` on the fixed evaluation tasks of a goal env (OGBench protocol).
@@ -270,14 +271,14 @@ class GoalEvalCallback(BaseCallback):
         episodes_per_task: int = 50,
         deterministic: bool = True,
         n_envs: int = 1,
-        seed: Optional[int] = 0,
-        env_kwargs: Optional[dict[str, Any]] = None,
-        best_model_save_path: Optional[Union[str, os.PathLike]] = None,
-        log_path: Optional[Union[str, os.PathLike]] = None,
-        callback_on_new_best: Optional[BaseCallback] = None,
-        render_video_dir: Optional[Union[str, os.PathLike]] = None,
+        seed: int | None = 0,
+        env_kwargs: dict[str, Any] | None = None,
+        best_model_save_path: str | os.PathLike | None = None,
+        log_path: str | os.PathLike | None = None,
+        callback_on_new_best: BaseCallback | None = None,
+        render_video_dir: str | os.PathLike | None = None,
         verbose: int = 1,
-        eval_kwargs: Optional[dict[str, Any]] = None,
+        eval_kwargs: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(verbose=verbose)
         self.env_id = env_id
@@ -297,7 +298,7 @@ class GoalEvalCallback(BaseCallback):
         self.eval_kwargs = dict(eval_kwargs or {})
         self.best_success = -np.inf
         self.calls_before = 0
-        self.last_result: Optional[GoalEvalResult] = None
+        self.last_result: GoalEvalResult | None = None
         self.evaluations_timesteps: list[int] = []
         self.evaluations_results: list[np.ndarray] = []
         self.evaluations_length: list[np.ndarray] = []
@@ -370,7 +371,7 @@ class GoalEvalCallback(BaseCallback):
                 continue_training = self.callback_on_new_best.on_step()
         return continue_training
 
-    def restore(self, path: Union[str, os.PathLike], up_to: int) -> None:
+    def restore(self, path: str | os.PathLike, up_to: int) -> None:
         """Take back the evaluations a run wrote to ``path`` (``evaluations.npz``) at steps <= ``up_to``, and the
         best success among them: a resumed run then writes the whole curve and keeps its best model.
 

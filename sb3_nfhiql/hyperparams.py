@@ -13,7 +13,7 @@ import inspect
 import os
 import pathlib
 import sys
-from typing import Any, Optional, Union
+from typing import Any
 
 import yaml
 
@@ -51,7 +51,7 @@ class Hyperparams:
     policy: str
     algo_kwargs: dict[str, Any]
     env_kwargs: dict[str, Any]
-    dataset: Optional[str]
+    dataset: str | None
     raw: dict[str, Any]
 
 
@@ -67,7 +67,7 @@ _SAFE_NAMES: dict[str, Any] = {
 _CONSTANTS = {"True": True, "False": False, "None": None}
 
 
-def _dotted(node: ast.AST) -> Optional[str]:
+def _dotted(node: ast.AST) -> str | None:
     if isinstance(node, ast.Name):
         return node.id
     if isinstance(node, ast.Attribute):
@@ -86,7 +86,9 @@ def safe_literal_eval(text: str, where: str) -> Any:
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as e:
-        raise HyperparamsError(f"{where}: expected a Python expression such as \"dict(...)\", found {text!r} ({e.msg})") from e
+        raise HyperparamsError(
+            f"{where}: expected a Python expression such as \"dict(...)\", found {text!r} ({e.msg})"
+        ) from e
 
     def value(node: ast.AST) -> Any:
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
@@ -117,18 +119,20 @@ def safe_literal_eval(text: str, where: str) -> Any:
     return value(tree.body)
 
 
-def eval_policy_kwargs(text: Union[str, dict[str, Any]], where: str = "policy_kwargs") -> dict[str, Any]:
+def eval_policy_kwargs(text: str | dict[str, Any], where: str = "policy_kwargs") -> dict[str, Any]:
     """Evaluate a ``policy_kwargs`` string as rl-zoo files write them (``dict(...)`` with ``nn`` and ``th`` names),
     with :func:`safe_literal_eval`: nothing in the string can run code."""
     if isinstance(text, dict):
         return text
     value = safe_literal_eval(str(text), where)
     if not isinstance(value, dict):
-        raise HyperparamsError(f"{where}: expected an expression giving a dict, found {text!r} -> {type(value).__name__}")
+        raise HyperparamsError(
+            f"{where}: expected an expression giving a dict, found {text!r} -> {type(value).__name__}"
+        )
     return value
 
 
-def parse_overrides(items: Optional[list[str]]) -> dict[str, Any]:
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     """``-params key:value`` pairs; values are Python literals (as rl-zoo's StoreDict), else strings."""
     out: dict[str, Any] = {}
     for item in items or []:
@@ -146,7 +150,7 @@ def constructor_keys(algo_cls: type) -> set[str]:
     return {name for name in inspect.signature(algo_cls.__init__).parameters if name not in CLI_OWNED}
 
 
-def entry_int(raw: dict[str, Any], key: str, default: int, where: str, minimum: Optional[int] = None) -> int:
+def entry_int(raw: dict[str, Any], key: str, default: int, where: str, minimum: int | None = None) -> int:
     """The integer ``raw[key]`` of a resolved entry (``eval_freq``, ``eval_episodes``), else ``default``.
 
     :param raw: the resolved entry (:attr:`Hyperparams.raw`)
@@ -212,11 +216,11 @@ def _resolve_entry(data: dict[str, Any], key: str, env_id: str, path: pathlib.Pa
 
 
 def read_hyperparams(
-    path: Union[str, os.PathLike],
+    path: str | os.PathLike,
     env_id: str,
     algo_cls: type,
-    preset: Optional[str] = "reference",
-    overrides: Optional[dict[str, Any]] = None,
+    preset: str | None = "reference",
+    overrides: dict[str, Any] | None = None,
 ) -> Hyperparams:
     """Resolve the entry for ``env_id`` (``ENV@PRESET`` for another preset, e.g. ``ENV@cpu``) and check its keys.
 

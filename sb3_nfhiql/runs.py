@@ -7,9 +7,11 @@ import argparse
 import os
 import pathlib
 import shutil
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+
 
 # ---- run folders -------------------------------------------------------------------------------------------
 def _run_ids(root: pathlib.Path, env_id: str) -> list[int]:
@@ -46,7 +48,7 @@ def claim_run_dir(log_folder: str, algo: str, env_id: str) -> tuple[pathlib.Path
         return run, created
 
 
-def latest_checkpoint(run_dir: pathlib.Path) -> Optional[tuple[pathlib.Path, int]]:
+def latest_checkpoint(run_dir: pathlib.Path) -> tuple[pathlib.Path, int] | None:
     """The run folder's ``rl_model_N_steps.zip`` of largest N, and N; None when it holds none.
 
     :param run_dir: a run folder
@@ -154,7 +156,7 @@ def _discard_run_dir(run_dir: pathlib.Path, created: Sequence[pathlib.Path]) -> 
             break
 
 
-def model_file_name(env_id: str, load_best: bool = False, load_checkpoint: Optional[int] = None) -> str:
+def model_file_name(env_id: str, load_best: bool = False, load_checkpoint: int | None = None) -> str:
     """The zip ``enjoy`` loads from a run folder: ``ENV.zip``, ``best_model.zip`` or ``rl_model_N_steps.zip``."""
     if load_checkpoint is not None:
         return f"rl_model_{load_checkpoint}_steps.zip"
@@ -162,7 +164,7 @@ def model_file_name(env_id: str, load_best: bool = False, load_checkpoint: Optio
 
 
 def find_run_dir(
-    log_folder: str, algo: str, env_id: str, exp_id: int = 0, model_file: Optional[str] = None
+    log_folder: str, algo: str, env_id: str, exp_id: int = 0, model_file: str | None = None
 ) -> pathlib.Path:
     """The run folder ``LOG/ALGO/ENV_<exp_id>``, or with ``exp_id`` 0 the latest one holding ``model_file``.
 
@@ -204,7 +206,7 @@ def success_table(result: Any) -> str:
 
 
 def plot_runs(
-    runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: Optional[str] = None
+    runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: str | None = None
 ) -> pathlib.Path:
     """Success rate vs gradient steps from each run's ``evaluations.npz`` into a PNG."""
     paths = [pathlib.Path(run) / "evaluations.npz" for run in runs]
@@ -263,8 +265,8 @@ def _run_config(
     n_eval_envs: int,
     log_interval: int,
     source: str,
-    source_path: Optional[str],
-    episodes: Optional[int],
+    source_path: str | None,
+    episodes: int | None,
     cli_eval_env_kwargs: dict[str, Any],
     eval_env_kwargs: dict[str, Any],
 ) -> dict[str, Any]:

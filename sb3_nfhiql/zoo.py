@@ -14,7 +14,7 @@ becomes ``--eval-episodes`` and ``eval_freq`` ``--eval-freq``. Success is logged
 Our own checks (the YAML entry, ``--algo``, ``--env``) report a mistake in one line,
 ``python -m sb3_nfhiql.zoo: error: ...``, with exit status 2; ``--debug`` (or ``SB3_NFHIQL_DEBUG=1``) shows the
 traceback instead.
-"""
+"""  # noqa: E501 - the --help text (RawDescriptionHelpFormatter), printed as written
 
 from __future__ import annotations
 
@@ -23,7 +23,8 @@ import os
 import pathlib
 import sys
 import tempfile
-from typing import Any, Optional, Sequence, Union
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import yaml
@@ -52,7 +53,7 @@ def register() -> None:
     register_zoo_samplers()  # -optimize / --trial-id: our search spaces in rl-zoo3's sampler and converter tables
 
 
-def _flag_value(argv: list[str], *names: str) -> Optional[str]:
+def _flag_value(argv: list[str], *names: str) -> str | None:
     for i, arg in enumerate(argv):
         if arg in names and i + 1 < len(argv):
             return argv[i + 1]
@@ -72,7 +73,7 @@ def _drop_flag(argv: list[str], name: str) -> list[str]:
     return out
 
 
-def prepare_train_argv(argv: list[str], conf_path: Optional[Union[str, os.PathLike]] = None) -> list[str]:
+def prepare_train_argv(argv: list[str], conf_path: str | os.PathLike | None = None) -> list[str]:
     """Our flags -> rl-zoo3's: a resolved one-entry YAML, forwarded eval env kwargs and episode count.
 
     :param argv: the ``train`` arguments as given to ``python -m sb3_nfhiql.zoo train``
@@ -141,7 +142,7 @@ def check_algo_and_env(argv: list[str], command: str) -> None:
                          f"({hint})")
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sb3_nfhiql.zoo train|enjoy ...``; its exit status (2 after an input error, in one line on stderr,
     unless ``--debug`` or ``SB3_NFHIQL_DEBUG=1``).
 

@@ -12,7 +12,7 @@ import os
 import subprocess
 import sys
 import textwrap
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import pytest
@@ -141,13 +141,13 @@ def policy_parameters(algo: type) -> dict[str, inspect.Parameter]:
     return params
 
 
-def actor_heads(algo: type) -> list[Optional[str]]:
+def actor_heads(algo: type) -> list[str | None]:
     """Every actor head the algorithm's policy can build: both where it takes ``actor_head``, else [None] (its
     one head)."""
     return list(ACTOR_HEADS) if "actor_head" in policy_parameters(algo) else [None]
 
 
-def small_policy_kwargs(algo: type, actor_head: Optional[str] = None, **extra: Any) -> dict[str, Any]:
+def small_policy_kwargs(algo: type, actor_head: str | None = None, **extra: Any) -> dict[str, Any]:
     """``policy_kwargs`` for a small, fast model of any algorithm, read from its policy's constructor:
     ``value_hidden=(32, 32)`` where accepted and, for every ``*actor_kwargs`` parameter, ``hidden=(32, 32)``
     (plus ``n_couplings=2`` for flow heads). ``extra`` entries are kept where the policy accepts them."""
@@ -167,8 +167,8 @@ def small_policy_kwargs(algo: type, actor_head: Optional[str] = None, **extra: A
     return kwargs
 
 
-def small_algo_model(algo: type, dataset: Optional[GoalDataset], actor_head: Optional[str] = None,
-                     policy_kwargs: Optional[dict[str, Any]] = None, **kwargs: Any) -> Any:
+def small_algo_model(algo: type, dataset: GoalDataset | None, actor_head: str | None = None,
+                     policy_kwargs: dict[str, Any] | None = None, **kwargs: Any) -> Any:
     """A small model of any algorithm on ``dataset``: batch 32, seed 0, the sizes of :func:`small_policy_kwargs`."""
     kwargs.setdefault("batch_size", 32)
     kwargs.setdefault("seed", 0)
@@ -221,10 +221,12 @@ SMALL = dict(
     high_actor_kwargs=dict(n_couplings=2, hidden=(32, 32)),
     low_actor_kwargs=dict(n_couplings=2, hidden=(32, 32)),
 )
-SMALL_GAUSSIAN = dict(value_hidden=(64, 64), high_actor_kwargs=dict(hidden=(32, 32)), low_actor_kwargs=dict(hidden=(32, 32)))
+SMALL_GAUSSIAN = dict(
+    value_hidden=(64, 64), high_actor_kwargs=dict(hidden=(32, 32)), low_actor_kwargs=dict(hidden=(32, 32))
+)
 
 
-def small_model(dataset: GoalDataset, cls: Optional[type] = None, **kwargs: Any) -> Any:
+def small_model(dataset: GoalDataset, cls: type | None = None, **kwargs: Any) -> Any:
     """A small NFHIQL (or ``cls``: HIQL) on ``dataset``, seed 0 unless given."""
     from sb3_nfhiql import NFHIQL
 

@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
-from conftest import point_dataset
 from scipy.stats import spearmanr
 
 from sb3_nfhiql import GCBC, GCIQL, NFGCIQL, ConditionalRealNVP, DiagGaussianHead
+
+from conftest import point_dataset
 
 GAUSSIAN = dict(hidden=(32, 32))
 
@@ -29,7 +30,9 @@ def same_episode_pairs(ds, n, max_ahead, min_ahead=0, seed=0):
     return ds.observations[ds.episode_starts[e] + t], ds.observations[ds.episode_starts[e] + k]
 
 
-@pytest.mark.parametrize("cls, head", [(GCIQL, DiagGaussianHead), (NFGCIQL, ConditionalRealNVP), (GCBC, DiagGaussianHead)])
+@pytest.mark.parametrize(
+    "cls, head", [(GCIQL, DiagGaussianHead), (NFGCIQL, ConditionalRealNVP), (GCBC, DiagGaussianHead)]
+)
 def test_default_actor_heads(cls, head, small_point_dataset) -> None:
     """NF-GCIQL is GCIQL with a flow actor; GCIQL and GCBC default to OGBench's Gaussian one."""
     model = cls(dataset=small_point_dataset, batch_size=32, seed=0, policy_kwargs=dict(actor_kwargs=GAUSSIAN))
@@ -82,7 +85,9 @@ def test_gciql_value_ranks_goals_by_distance(maze_like_dataset) -> None:
     )
     assert near - far > 2.0, f"V(1 step) - V(8-20 steps) is {near - far:.2f}: the TD backup did not propagate"
     _, info = model.compute_losses(model.sampler.sample(1024))
-    assert float(info["actor/adv_std"]) > 1e-2 and float(info["actor/ess"]) < 0.99, "the AWR weights must not be uniform"
+    assert float(info["actor/adv_std"]) > 1e-2 and float(info["actor/ess"]) < 0.99, (
+        "the AWR weights must not be uniform"
+    )
 
 
 def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:

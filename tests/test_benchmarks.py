@@ -15,7 +15,9 @@ from compare import bootstrap_interval, report, report_rows, unfinished_runs  # 
 
 def test_report_table_and_plots(tmp_path) -> None:
     rows = []
-    for algo, finals in {"nfhiql": {1.0: [0.5, 0.7], 0.5: [0.4, 0.6]}, "hiql": {1.0: [0.6, 0.6], 0.5: [0.1, 0.3]}}.items():
+    for algo, finals in {
+        "nfhiql": {1.0: [0.5, 0.7], 0.5: [0.4, 0.6]}, "hiql": {1.0: [0.6, 0.6], 0.5: [0.1, 0.3]}
+    }.items():
         for fraction, values in finals.items():
             for seed, final in enumerate(values):
                 rows.append(dict(algo=algo, task="pointmaze-medium-navigate-v0", fraction=fraction, seed=seed,
@@ -214,9 +216,9 @@ def test_study_carried_between_machines(tmp_path) -> None:
 def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
     """benchmarks/step_limit.py on the HIQL @cpu entry: its FLOPs per step (fixed by the entry's sizes), the limit
     from the measured GEMM rate, and ratios that follow from both; bf16 refused by the parser where unsupported."""
-    import step_limit
-
     from sb3_nfhiql.common import precision
+
+    import step_limit
 
     out = tmp_path / "rows.json"
     step_limit.main(["--entry", "pointmaze-medium-navigate-v0@cpu", "--algos", "hiql", "--threads", "1",

@@ -1,4 +1,5 @@
-"""The goal-relabelling samplers (flat and hierarchical): index validity, mixture proportions, geometric offsets, rewards and masks."""
+"""The goal-relabelling samplers (flat and hierarchical): index validity, mixture proportions, geometric offsets,
+rewards and masks."""
 
 from __future__ import annotations
 

@@ -14,7 +14,10 @@ from sb3_nfhiql.cli import main
 from sb3_nfhiql.hyperparams import HyperparamsError, read_hyperparams
 
 ENV = "pointmaze-medium-navigate-v0"
-TINY = 'policy_kwargs:dict(value_hidden=(32, 32), high_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)), low_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)))'
+TINY = (
+    'policy_kwargs:dict(value_hidden=(32, 32), high_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)), '
+    'low_actor_kwargs=dict(n_couplings=2, hidden=(16, 16)))'
+)
 CONFIGS = pathlib.Path(__file__).resolve().parent.parent / "zoo_configs"
 
 
@@ -134,7 +137,11 @@ def test_missing_entry_and_preset_are_named(tmp_path) -> None:
 
 
 def test_preset_merges_over_env_over_default(tmp_path) -> None:
-    path = _write(tmp_path, f"default:\n  batch_size: 8\n  discount: 0.9\n{ENV}:\n  batch_size: 64\n  tau: 0.01\n{ENV}@cpu:\n  tau: 0.02\n")
+    path = _write(
+        tmp_path,
+        f"default:\n  batch_size: 8\n  discount: 0.9\n{ENV}:\n  batch_size: 64\n  tau: 0.01\n"
+        f"{ENV}@cpu:\n  tau: 0.02\n",
+    )
     hp = read_hyperparams(path, ENV, get_algo("nfhiql"), preset="cpu", overrides={"discount": 0.95})
     assert hp.algo_kwargs == {"batch_size": 64, "tau": 0.02, "discount": 0.95}
 

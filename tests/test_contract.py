@@ -21,6 +21,16 @@ import zipfile
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import KVWriter, Logger
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_nfhiql import ConditionalRealNVP, DiagGaussianHead
+from sb3_nfhiql.algos import ALGO_PATHS, get_algo
+from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
+
 from conftest import (
     PointGoalEnv,
     actor_heads,
@@ -32,15 +42,6 @@ from conftest import (
     wide_goal_env,
     widened,
 )
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.logger import KVWriter, Logger
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
-
-from sb3_nfhiql import ConditionalRealNVP, DiagGaussianHead
-from sb3_nfhiql.algos import ALGO_PATHS, get_algo
-from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 
 ALGOS = sorted(ALGO_PATHS)
 CASES = [

@@ -10,10 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
-from conftest import goal_obs, perturbed
 
 from sb3_nfhiql import GCBC, HIQL, NFHIQL
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
+
+from conftest import goal_obs, perturbed
 
 FLOW = dict(n_couplings=3, hidden=(32, 32))
 

@@ -327,7 +327,7 @@ def test_sb3_check_env_whole_registry(env_id: str) -> None:
     _check_env(env_id)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cached_env(env_id: str, **kwargs) -> gym.Env:
     return make_goal_env(env_id, **kwargs)
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from stable_baselines3.common.logger import KVWriter, Logger
 
-from sb3_nfhiql.evaluation import GoalEvalCallback, GoalEvalResult, evaluate_goal_reaching
 from sb3_nfhiql.envs import MazeOracle, MazeOraclePolicy, RandomPolicy, make_goal_env
+from sb3_nfhiql.evaluation import GoalEvalCallback, GoalEvalResult, evaluate_goal_reaching
 
 POINTMAZE = "pointmaze-medium-navigate-v0"
 

@@ -26,7 +26,13 @@ TINY_GAUSSIAN = dict(hidden=(16, 16))
 
 # name -> (algorithm, constructor arguments); every registered algorithm appears, flows with each mixing kind.
 CASES: dict[str, tuple[str, dict[str, Any]]] = {
-    "nfhiql": ("nfhiql", dict(subgoal_steps=5, policy_kwargs=dict(value_hidden=(16, 16), high_actor_kwargs=TINY_FLOW, low_actor_kwargs=TINY_FLOW))),
+    "nfhiql": (
+        "nfhiql",
+        dict(
+            subgoal_steps=5,
+            policy_kwargs=dict(value_hidden=(16, 16), high_actor_kwargs=TINY_FLOW, low_actor_kwargs=TINY_FLOW),
+        ),
+    ),
     "nfhiql-state-lu": (
         "nfhiql",
         dict(
@@ -40,7 +46,13 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
             ),
         ),
     ),
-    "hiql": ("hiql", dict(subgoal_steps=5, policy_kwargs=dict(value_hidden=(16, 16), high_actor_kwargs=TINY_GAUSSIAN, low_actor_kwargs=TINY_GAUSSIAN))),
+    "hiql": (
+        "hiql",
+        dict(
+            subgoal_steps=5,
+            policy_kwargs=dict(value_hidden=(16, 16), high_actor_kwargs=TINY_GAUSSIAN, low_actor_kwargs=TINY_GAUSSIAN),
+        ),
+    ),
     "gciql": ("gciql", dict(policy_kwargs=dict(value_hidden=(16, 16), actor_kwargs=TINY_GAUSSIAN))),
     "nfgciql": ("nfgciql", dict(policy_kwargs=dict(value_hidden=(16, 16), actor_kwargs=TINY_FLOW))),
     "gcbc": ("gcbc", dict(policy_kwargs=dict(actor_kwargs=TINY_GAUSSIAN))),

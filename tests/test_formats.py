@@ -12,11 +12,12 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import point_dataset
 from sb3_nfhiql import formats
 from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, build
 from sb3_nfhiql.datasets import load_dataset
 from sb3_nfhiql.formats import d4rl, find_format, minari, npz, read_path, save_npz
+
+from conftest import point_dataset
 
 KNOWN = ("OGBench .npz", "Minari", "D4RL-style HDF5")
 

@@ -211,13 +211,15 @@ def test_minari_pointmaze_trains_with_a_goal_subspace(tmp_path):
     from sb3_nfhiql import NFHIQL, evaluate_goal_reaching, load_dataset
 
     path = generate_minari_pointmaze(
-        tmp_path, "PointMaze_UMaze-v3", dataset_id="test/umaze-v0", num_episodes=3, episode_length=60, progress_bar=False
+        tmp_path, "PointMaze_UMaze-v3", dataset_id="test/umaze-v0", num_episodes=3, episode_length=60,
+        progress_bar=False,
     )
     ds = load_dataset(path)
     assert (ds.obs_dim, ds.goal_dim, ds.num_episodes) == (4, 2, 3)
     np.testing.assert_array_equal(ds.achieved_goals, ds.observations[:, :2])
     model = NFHIQL(dataset=ds, batch_size=32, subgoal_steps=5, seed=0, policy_kwargs=dict(
-        value_hidden=(32,), high_actor_kwargs=dict(n_couplings=2, hidden=(16,)), low_actor_kwargs=dict(n_couplings=2, hidden=(16,))))
+        value_hidden=(32,), high_actor_kwargs=dict(n_couplings=2, hidden=(16,)),
+        low_actor_kwargs=dict(n_couplings=2, hidden=(16,))))
     model.learn(20)
     assert model.policy.subgoal_dim == 10 and model.policy.goal_dim == 2
     result = evaluate_goal_reaching(model, "PointMaze_UMaze-v3", task_ids=(1,), episodes_per_task=1,

@@ -7,13 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
-from conftest import SMALL, SMALL_GAUSSIAN, PointGoalEnv, goal_obs, point_dataset, small_model
 from scipy.stats import spearmanr
 from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_nfhiql import NFHIQL
 from sb3_nfhiql.common.precision import bf16_unsupported
+
+from conftest import SMALL, PointGoalEnv, goal_obs, point_dataset, small_model
+
 
 def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_dataset) -> None:
     model = small_model(small_point_dataset, policy_kwargs=dict(subgoal_update_interval=3))
@@ -42,7 +44,10 @@ def test_subgoal_held_for_interval_and_reset_on_episode_start(small_point_datase
 def test_callbacks_inside_learn_without_env(small_point_dataset, tmp_path) -> None:
     model = small_model(small_point_dataset)
     eval_env = DummyVecEnv([lambda: PointGoalEnv(max_steps=10)])
-    eval_cb = EvalCallback(eval_env, eval_freq=10, n_eval_episodes=2, log_path=str(tmp_path), best_model_save_path=str(tmp_path), warn=False)
+    eval_cb = EvalCallback(
+        eval_env, eval_freq=10, n_eval_episodes=2, log_path=str(tmp_path), best_model_save_path=str(tmp_path),
+        warn=False,
+    )
     ckpt = CheckpointCallback(save_freq=15, save_path=str(tmp_path / "ckpt"))
     model.learn(30, callback=[eval_cb, ckpt], progress_bar=True)
     assert model.num_timesteps == 30
@@ -154,7 +159,9 @@ def test_get_and_set_parameters(small_point_dataset) -> None:
     obs = goal_obs(small_point_dataset, np.arange(4), np.arange(70, 74))
     assert not np.array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
     fresh.set_parameters(trained.get_parameters())
-    np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0])
+    np.testing.assert_array_equal(
+        fresh.predict(obs, deterministic=True)[0], trained.predict(obs, deterministic=True)[0]
+    )
 
 
 def test_matmul_precision_applies_to_the_step_only(small_point_dataset, tmp_path) -> None:

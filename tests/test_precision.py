@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import pytest
 import torch as th
-from conftest import small_model
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from sb3_nfhiql import GCBC, GCIQL, HIQL, NFHIQL
 from sb3_nfhiql.common import precision as precision_module
 from sb3_nfhiql.common.precision import bf16_unsupported, training_autocast
+
+from conftest import small_model
 
 CPU = th.device("cpu")
 needs_bf16 = pytest.mark.skipif(bf16_unsupported(CPU) is not None, reason=str(bf16_unsupported(CPU)))

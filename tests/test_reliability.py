@@ -12,13 +12,13 @@ import zipfile
 
 import pytest
 import torch as th
-from conftest import PointGoalEnv
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
-from conftest import small_model
 
 import sb3_nfhiql
 from sb3_nfhiql import NFHIQL, load_dataset
 from sb3_nfhiql.common.utils import CheckpointError, NonFiniteError
+
+from conftest import PointGoalEnv, small_model
 
 
 def params_equal(a: NFHIQL, b: NFHIQL) -> bool:
@@ -185,7 +185,10 @@ def test_awr_weights_stay_clipped_and_log_scales_bounded(small_point_dataset) ->
     assert float(info["high_actor/weight_mean"]) <= 100.0 and float(info["low_actor/weight_mean"]) <= 100.0
     assert float(info["high_actor/weight_clipped"]) > 0.0, "alpha 1000 must push some weights to the clip"
     bound = 2.0  # the flows' default soft clamp of the log-scale
-    assert float(info["high_actor/max_log_scale"]) <= bound + 1e-6 and float(info["low_actor/max_log_scale"]) <= bound + 1e-6
+    assert (
+        float(info["high_actor/max_log_scale"]) <= bound + 1e-6
+        and float(info["low_actor/max_log_scale"]) <= bound + 1e-6
+    )
 
 
 def test_unknown_environment_is_named() -> None:

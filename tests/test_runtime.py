@@ -15,8 +15,6 @@ import pytest
 import torch as th
 from torch import nn
 
-from conftest import goal_obs, perturbed
-
 from sb3_nfhiql import GCBC, NFHIQL
 from sb3_nfhiql.common.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
 from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
@@ -25,6 +23,8 @@ from sb3_nfhiql.common.runtime import NumpyPolicy, SpecRunner, _normal_cdf
 from sb3_nfhiql.deploy import FORMAT_VERSION, export_numpy
 from sb3_nfhiql.gcbc.policies import GCBCPolicy
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
+
+from conftest import goal_obs, perturbed
 
 ATOL = 2e-5
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -213,7 +213,7 @@ def test_a_spec_with_a_strategy_the_runtime_lacks_is_refused() -> None:
 # ---- 2. no torch ------------------------------------------------------------------------------------------
 def test_runtime_imports_without_torch() -> None:
     x = np.linspace(-6, 6, 101, dtype=np.float32)
-    script = textwrap.dedent(f"""
+    script = textwrap.dedent("""
         import sys
         for name in ("torch", "scipy", "scipy.special", "gymnasium", "stable_baselines3"):
             sys.modules[name] = None

@@ -12,13 +12,14 @@ import cloudpickle
 import numpy as np
 import pytest
 import torch as th
-from conftest import point_dataset, small_model
 
 from sb3_nfhiql import HIQL, NFHIQL, DatasetError, load_dataset
 from sb3_nfhiql.common.save_util import MANIFEST_NAME, ManifestError, decode, encode
 from sb3_nfhiql.common.utils import CheckpointError
 from sb3_nfhiql.deploy import NumpyPolicy
 from sb3_nfhiql.hyperparams import HyperparamsError, eval_policy_kwargs, read_hyperparams
+
+from conftest import point_dataset, small_model
 
 
 class Payload:

@@ -21,7 +21,6 @@ except ImportError as exc:  # the `sweep` extra is optional
                 allow_module_level=True)
 
 import yaml  # noqa: E402
-from conftest import point_dataset, small_policy_kwargs  # noqa: E402
 
 from sb3_nfhiql.algos import get_algo  # noqa: E402
 from sb3_nfhiql.formats.npz import save_npz  # noqa: E402
@@ -29,9 +28,18 @@ from sb3_nfhiql.hyperparams import eval_policy_kwargs, read_hyperparams  # noqa:
 from sb3_nfhiql.tune.engines import MissingEngineError, journal_storage, require  # noqa: E402
 from sb3_nfhiql.tune.optimize import optimize  # noqa: E402
 from sb3_nfhiql.tune.spaces import (  # noqa: E402
-    CPU, SAMPLERS, SPACES, ZooSampler, get_space, merge_hyperparams, register_zoo_samplers, to_source,
+    CPU,
+    SAMPLERS,
+    SPACES,
+    ZooSampler,
+    get_space,
+    merge_hyperparams,
+    register_zoo_samplers,
+    to_source,
 )
 from sb3_nfhiql.tune.sweep import RUNS_FILE, sweep  # noqa: E402
+
+from conftest import point_dataset, small_policy_kwargs  # noqa: E402
 
 # pointmaze-medium has 2-D observations, goals and actions, as the point dataset: a registered goal env whose
 # evaluation, 1 episode per task of at most 10 steps, takes a fraction of a second.
@@ -161,9 +169,8 @@ def test_zoo_samplers_are_registered_and_convert_back() -> None:
 def test_a_missing_engine_names_the_extra(tiny, tmp_path, monkeypatch, capsys) -> None:
     with pytest.raises(MissingEngineError, match=r'pip install "sb3-nfhiql\[sweep\]"'):
         require("sb3_nfhiql_no_such_engine")
-    from sb3_nfhiql.tune import sweep as sweep_module
-
     from sb3_nfhiql import cli
+    from sb3_nfhiql.tune import sweep as sweep_module
 
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails
     flags = ["--algos", "nfhiql", "--envs", ENV, "-conf", str(tiny["conf"]), "--preset", "reference",

@@ -11,14 +11,14 @@ import json
 import sys
 import warnings
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 from unittest import mock
 
 import h5py
 import numpy as np
 import pytest
-from conftest import point_dataset, small_algo_model
 
 from sb3_nfhiql import GCBC, NFHIQL, DatasetError, load_dataset
 from sb3_nfhiql.common.dataset import GoalDataset
@@ -26,6 +26,8 @@ from sb3_nfhiql.common.episodes import DatasetWarning
 from sb3_nfhiql.common.save_util import MANIFEST_NAME
 from sb3_nfhiql.common.utils import CheckpointError
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
+
+from conftest import point_dataset, small_algo_model
 
 
 class Row(NamedTuple):

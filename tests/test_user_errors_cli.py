@@ -16,16 +16,18 @@ import pathlib
 import subprocess
 import sys
 import tempfile
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
 import torch as th
 import yaml
-from conftest import point_dataset
 
 from sb3_nfhiql import GoalDataset
 from sb3_nfhiql.formats.npz import save_npz
+
+from conftest import point_dataset
 
 ENV = "pointmaze-medium-navigate-v0"
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -71,8 +73,8 @@ class Row:
     argv: tuple[str, ...]
     fragment: str
     module: str = "sb3_nfhiql"
-    prepare: Optional[Callable[[pathlib.Path], None]] = None
-    skip: Optional[str] = None
+    prepare: Callable[[pathlib.Path], None] | None = None
+    skip: str | None = None
     slow: bool = False
 
 

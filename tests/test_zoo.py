@@ -11,8 +11,8 @@ import yaml
 pytest.importorskip("rl_zoo3")
 
 from sb3_nfhiql import NFHIQL  # noqa: E402
-from sb3_nfhiql.zoo import main, prepare_train_argv  # noqa: E402
 from sb3_nfhiql.hyperparams import HyperparamsError  # noqa: E402
+from sb3_nfhiql.zoo import main, prepare_train_argv  # noqa: E402
 
 ENV = "pointmaze-medium-navigate-v0"
 

@@ -10,9 +10,14 @@ N fixed antithetic base points (u, -u) of the given spread, the flow's counterpa
 ``--seed S`` with a run's training seed repeats the evaluations that ``sb3-nfhiql train``/``sweep`` make during
 training (task k starts from env seed S + 1000 k), so that a checkpoint scores on the same episodes as those.
 """
-import argparse, json, pathlib, time
+import argparse
+import json
+import pathlib
+import time
 import types
+
 import torch as th
+
 from sb3_nfhiql.algos import get_algo
 from sb3_nfhiql.evaluation import evaluate_goal_reaching
 
@@ -32,7 +37,7 @@ parser.add_argument("configs", nargs="+", metavar="HIGH:LOW:N:SPREAD[:INTERVAL]"
 args = parser.parse_args()
 algo, path, out = args.algo, args.path, args.out
 configs = [(c.split(":") + ["1"])[:5] for c in args.configs]  # high:low:n:spread[:subgoal_update_interval]
-done = {json.loads(l)["config"] for l in out.read_text().splitlines()} if out.exists() else set()
+done = {json.loads(line)["config"] for line in out.read_text().splitlines()} if out.exists() else set()
 model = get_algo(algo).load(path, device="cpu")
 for high, low, n, spread, interval in configs:
     key = f"{path}|{high}/{low}/{n}/{spread}" + (f"/k{interval}" if interval != "1" else "") + (

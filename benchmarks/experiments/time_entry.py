@@ -8,10 +8,13 @@
 
 ``--profile N`` then prints where N more steps spend their time (torch's profiler, by self CPU time).
 """
-import argparse, time
+import argparse
+import time
+
 import torch as th
+
 from sb3_nfhiql.algos import get_algo
-from sb3_nfhiql.datasets import load_dataset, builtin_dataset_path
+from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
 
 env = "pointmaze-medium-navigate-v0"

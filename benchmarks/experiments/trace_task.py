@@ -7,8 +7,10 @@ uses), then the start cell's subgoal proposals: the ``deterministic`` one and 8 
 in the dataset whose ``phi(s, .)`` is nearest (the subgoal lives in the goal representation).
 """
 import sys
+
 import numpy as np
 import torch as th
+
 from sb3_nfhiql.algos import get_algo
 from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.envs import make_goal_env

@@ -10,11 +10,17 @@ Python literal, and the run's folder name records every change, so variants of o
     e.g. ... nfhiql 0 20000 logs/ablation --policy low_actor_head='"gaussian"' \
              --policy 'low_actor_kwargs=dict(hidden=(256, 256, 256))'
 """
-import argparse, pathlib, re, sys, time
+import argparse
+import pathlib
+import re
+import sys
+import time
+
 import torch as th
 from stable_baselines3.common.callbacks import CheckpointCallback
+
 from sb3_nfhiql.algos import get_algo
-from sb3_nfhiql.datasets import load_dataset, builtin_dataset_path
+from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
 
 th.set_num_threads(1)

@@ -9,8 +9,10 @@ corner above the start cell's exits points the high level at a dead end. Cell (i
 x = 4 j - 4, y = 4 i - 4.
 """
 import sys
+
 import numpy as np
 import torch as th
+
 from sb3_nfhiql.algos import get_algo
 
 th.set_num_threads(1)

@@ -51,6 +51,8 @@ def keep_freed_memory() -> bool:
     # mallopt returns 1 on success; setting any threshold also turns off glibc's own adjustment of them.
     _applied = all(
         mallopt(param, value) == 1
-        for param, value in ((_M_MMAP_THRESHOLD, MMAP_THRESHOLD), (_M_TRIM_THRESHOLD, TRIM_THRESHOLD), (_M_TOP_PAD, TOP_PAD))
+        for param, value in (
+            (_M_MMAP_THRESHOLD, MMAP_THRESHOLD), (_M_TRIM_THRESHOLD, TRIM_THRESHOLD), (_M_TOP_PAD, TOP_PAD)
+        )
     )
     return _applied

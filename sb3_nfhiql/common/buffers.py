@@ -148,7 +148,8 @@ class GoalRelabelSampler:
         return th.randint(high, (n,), generator=self.generator, device=self.device)
 
     def _trajectory_goals(self, idx: th.Tensor, geometric: bool) -> th.Tensor:
-        """A later row of the same episode: ``idx + Geom(1 - discount)`` clipped at the end, or uniform over the rest."""
+        """A later row of the same episode: ``idx + Geom(1 - discount)`` clipped at the end, or uniform over the
+        rest."""
         final = self._take(self.final, idx)
         if geometric:
             # Inverse CDF of the geometric law on {1, 2, ...}.

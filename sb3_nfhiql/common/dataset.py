@@ -15,14 +15,14 @@ import os
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import numpy as np
 from gymnasium import spaces
 
-PathLike = Union[str, os.PathLike[str]]
+PathLike = Union[str, os.PathLike[str]]  # noqa: UP007 - a public runtime alias, kept as it was
 #: Indices or a slice of the observation that form the goal space; None keeps the stored or default one.
-GoalIndices = Union[Sequence[int], slice, np.ndarray, None]
+GoalIndices = Union[Sequence[int], slice, np.ndarray, None]  # noqa: UP007 - a public runtime alias, kept as it was
 
 #: The dataset splits a source may provide.
 SPLITS = ("train", "val")
@@ -109,7 +109,8 @@ class GoalDataset:
     @property
     def goals_are_states(self) -> bool:
         return self.achieved_goals is self.observations or (
-            self.achieved_goals.shape == self.observations.shape and np.array_equal(self.achieved_goals, self.observations)
+            self.achieved_goals.shape == self.observations.shape
+            and np.array_equal(self.achieved_goals, self.observations)
         )
 
     @property
@@ -127,7 +128,9 @@ class GoalDataset:
         """A new dataset holding the given episodes, in the given order."""
         episodes = np.asarray(episodes, dtype=np.int64)
         starts, ends = self.episode_starts[episodes], self.episode_ends[episodes]
-        rows = np.concatenate([np.arange(s, e + 1) for s, e in zip(starts, ends)]) if len(episodes) else np.zeros(0, int)
+        rows = (
+            np.concatenate([np.arange(s, e + 1) for s, e in zip(starts, ends)]) if len(episodes) else np.zeros(0, int)
+        )
         same_goals = self.achieved_goals is self.observations
         obs = self.observations[rows]
         return GoalDataset(
@@ -138,7 +141,7 @@ class GoalDataset:
             name=self.name,
         )
 
-    def subsample(self, fraction: Optional[float] = None, num_episodes: Optional[int] = None, seed: int = 0) -> GoalDataset:
+    def subsample(self, fraction: float | None = None, num_episodes: int | None = None, seed: int = 0) -> GoalDataset:
         """Keep a uniformly random set of whole episodes, chosen by ``seed`` (the paper's 50% regime).
 
         :param fraction: share of the episodes to keep, in (0, 1]
@@ -172,7 +175,7 @@ class GoalDataset:
         )
 
 
-def check_fraction(fraction: Optional[float]) -> None:
+def check_fraction(fraction: float | None) -> None:
     """Raise ``ValueError`` unless ``fraction`` is None or a number in (0, 1]."""
     # numbers.Real admits numpy scalars (np.float32 is no float subclass); bool is excluded on purpose.
     if fraction is not None and not (
@@ -181,7 +184,7 @@ def check_fraction(fraction: Optional[float]) -> None:
         raise ValueError(f"fraction: expected a number in (0, 1], found {fraction!r}")
 
 
-def check_num_episodes(num_episodes: Optional[int]) -> None:
+def check_num_episodes(num_episodes: int | None) -> None:
     """Raise ``ValueError`` unless ``num_episodes`` is None or an integer >= 1."""
     if num_episodes is not None and not (
         isinstance(num_episodes, numbers.Integral) and not isinstance(num_episodes, bool) and num_episodes >= 1
@@ -398,7 +401,7 @@ def _split_observation(where: str, observations: Any) -> tuple[Any, Any]:
 
 def _checked_episode(
     where: str, observations: Any, actions: Any
-) -> tuple[np.ndarray, Optional[np.ndarray], np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """One episode's ``(observations [T+1, d], achieved goals [T+1, g] or None, actions [T, a])``, checked."""
     obs, goals = _split_observation(where, observations)
     obs = _as_float32("observations", obs, where)
@@ -450,7 +453,7 @@ def episodes_to_dataset(
     """
     if not episodes:
         raise DatasetError(f"{source}: expected at least one episode, found an empty dataset")
-    pieces: list[tuple[np.ndarray, Optional[np.ndarray], np.ndarray]] = []
+    pieces: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
     continues: list[bool] = []  # piece k extends piece k - 1 into one trajectory
     for where, observations, actions in episodes:
         obs, goals, actions = _checked_episode(where, observations, actions)
@@ -491,7 +494,7 @@ def episodes_to_dataset(
 
 
 def _contiguous(
-    previous: tuple[np.ndarray, Optional[np.ndarray], np.ndarray], obs: np.ndarray, goals: Optional[np.ndarray]
+    previous: tuple[np.ndarray, np.ndarray | None, np.ndarray], obs: np.ndarray, goals: np.ndarray | None
 ) -> bool:
     prev_obs, prev_goals, _ = previous
     if not np.all(np.abs(prev_obs[-1] - obs[0]) <= CONTIGUITY_ATOL):

@@ -11,7 +11,7 @@ cannot be met at all (more episodes than the data holds, a format option on arra
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Optional
+from typing import Any
 
 from sb3_nfhiql.common.dataset import GoalDataset
 
@@ -53,7 +53,7 @@ def subsample_loaded(dataset: GoalDataset, options: Mapping[str, Any], where: st
     )
 
 
-def training_warnings(dataset: GoalDataset, batch_size: int, subgoal_steps: Optional[int] = None) -> list[str]:
+def training_warnings(dataset: GoalDataset, batch_size: int, subgoal_steps: int | None = None) -> list[str]:
     """What about ``dataset`` makes training run but probably not as meant, one sentence with the numbers each.
 
     :param dataset: the training data

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch
@@ -57,7 +57,8 @@ class AffineCoupling(nn.Module):
         super().__init__()
         self.split = dim // 2
         self.net = mlp(
-            self.split + features, hidden, 2 * (dim - self.split), activation, layer_norm, zero_last=True, reference_init=False
+            self.split + features, hidden, 2 * (dim - self.split), activation, layer_norm,
+            zero_last=True, reference_init=False,
         )
         self.log_scale_bound = log_scale_bound
         self.register_buffer("last_max_log_scale", torch.zeros(()), persistent=False)
@@ -82,7 +83,7 @@ class AffineCoupling(nn.Module):
         shift, log_scale = self.shift_and_log_scale(kept, features)
         return torch.cat([kept, (rest - shift) * torch.exp(-log_scale)], -1), -log_scale.sum(-1)
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The coupling's split, log-scale bound and net (arrays ``f"{prefix}.{i}.w"``, ``.b``) as a NumPy spec.
 
         :param prefix: prefix of the array names
@@ -115,7 +116,7 @@ class Permutation(nn.Module):
     def inverse(self, x: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
         return x.index_select(-1, self.inverse_order), x.new_zeros(x.shape[0])
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The order (``f"{prefix}.order"``) as a NumPy spec; the runtime turns the reversal into a view.
 
         :param prefix: prefix of the array names
@@ -172,7 +173,7 @@ class LULinear(nn.Module):
             u = (x @ (lower @ upper).T).index_select(-1, self.order)
         return u, self.log_diag.sum().expand(x.shape[0])
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The mixing as one matrix ``f"{prefix}.m"``, always a derived copy (see :attr:`export_derives_arrays`).
 
         ``forward``: ``x`` solves ``x (L U)^T = u[P^-1]``, i.e. ``x = u[:, P^-1] @ M`` with ``M = ((L U)^T)^-1``,
@@ -211,7 +212,7 @@ class TanhSquash(nn.Module):
         x = x.clamp(-1.0 + self.eps, 1.0 - self.eps)
         return torch.atanh(x), -torch.log1p(-x.square()).sum(-1)
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """``tanh`` as a NumPy spec (no arrays).
 
         :param prefix: unused (no arrays)
@@ -370,7 +371,7 @@ class ConditionalRealNVP(ConditionalHead):
         x, log_det = self.forward_transform(u, context)
         return x, standard_normal_log_prob(u) - log_det
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """``f(0; c)`` as a NumPy spec: the context encoder (``f"{prefix}.enc.*"``) and each transform ``k``
         (``f"{prefix}.t{k}.*"``), in order from ``u`` to ``x``.
 

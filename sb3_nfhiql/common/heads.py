@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch
@@ -118,7 +118,10 @@ class ConditionalHead(nn.Module, ABC):
         n, batch = self.n_samples, context.shape[0]
         cache = self.__dict__.get("_mode_points_cache")
         if cache is None or cache[0] != (n, self.best_of_n_temperature) or cache[1].device != context.device:
-            cache = ((n, self.best_of_n_temperature), self.mode_points(n, self.best_of_n_temperature).to(context.device))
+            cache = (
+                (n, self.best_of_n_temperature),
+                self.mode_points(n, self.best_of_n_temperature).to(context.device),
+            )
             self.__dict__["_mode_points_cache"] = cache
         u = cache[1].to(context.dtype).repeat_interleave(batch, dim=0)  # [n * B, dim], point-major
         x, log_p = self.push(u, context.repeat(n, 1))
@@ -181,7 +184,7 @@ class ConditionalHead(nn.Module, ABC):
         return x.gather(0, best.view(1, -1, 1).expand(1, -1, self.dim)).squeeze(0)
 
     # --- the NumPy runtime ---------------------------------------------------------------------------------------
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The NumPy spec of :meth:`deterministic` (its arrays written into ``arrays`` under ``prefix``), or None:
         this head has no NumPy pass and predicts with PyTorch. Concrete heads that have one override this.
 
@@ -191,7 +194,7 @@ class ConditionalHead(nn.Module, ABC):
         """
         return None
 
-    def _runtime_strategy(self, cls: type) -> Optional[str]:
+    def _runtime_strategy(self, cls: type) -> str | None:
         """The deterministic strategy, for a head spec, where the runtime has it and ``cls`` still owns the
         methods that the export describes; else None.
 
@@ -309,7 +312,7 @@ class DiagGaussianHead(ConditionalHead):
     def _mode(self, context: Tensor) -> Tensor:
         return self._zero(context)  # a Gaussian's density peaks at its mean
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The mean ``mean_layer(trunk(c))`` as a NumPy spec (``"strategy": "zero"``), or None for another
         strategy or a layer the runtime lacks.
 

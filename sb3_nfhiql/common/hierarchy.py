@@ -8,7 +8,8 @@ the offending row, column or part happens only once a check has failed."""
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,7 +74,7 @@ def _non_finite(key: str, x: np.ndarray) -> str:
     return f"observation[{key!r}]: expected finite values, found {value} {where}"
 
 
-def episode_starts(episode_start: Any, n: int) -> Optional[np.ndarray]:
+def episode_starts(episode_start: Any, n: int) -> np.ndarray | None:
     """``episode_start`` as ``[n]`` bools (None stays None), or a ValueError unless it has one entry per env.
 
     :param episode_start: the caller's flags (SB3's ``episode_start``)
@@ -92,7 +93,7 @@ def episode_starts(episode_start: Any, n: int) -> Optional[np.ndarray]:
     return starts.reshape(n)
 
 
-def check_state(state: Any, n: int, goal_dim: int, subgoal_dim: Optional[int] = None) -> PolicyState:
+def check_state(state: Any, n: int, goal_dim: int, subgoal_dim: int | None = None) -> PolicyState:
     """``state`` if it is a state ``predict`` returned for ``n`` envs; a TypeError or ValueError naming the part.
 
     :param state: ``(subgoal [n, subgoal_dim], steps held [n], goal planned for [n, goal_dim])``
@@ -114,7 +115,7 @@ def check_state(state: Any, n: int, goal_dim: int, subgoal_dim: Optional[int] = 
     return state[0], state[1], state[2]  # a list of three good arrays
 
 
-def _refuse_state(state: Any, n: int, goal_dim: int, subgoal_dim: Optional[int]) -> None:
+def _refuse_state(state: Any, n: int, goal_dim: int, subgoal_dim: int | None) -> None:
     """Raise the error naming what is wrong with ``state`` (returns for a list of three good parts)."""
     if not isinstance(state, (tuple, list)) or len(state) != 3:
         found = f"a {type(state).__name__} of {len(state)} items" if isinstance(state, (tuple, list)) else (
@@ -150,12 +151,12 @@ def initial_state(n_envs: int, subgoal_dim: int, goal_dim: int) -> PolicyState:
 def hierarchical_step(
     obs: np.ndarray,
     goal: np.ndarray,
-    state: Optional[PolicyState],
-    episode_start: Optional[np.ndarray],
+    state: PolicyState | None,
+    episode_start: np.ndarray | None,
     subgoal_update_interval: int,
     propose: Callable[[np.ndarray, np.ndarray], np.ndarray],
     act: Callable[[np.ndarray, np.ndarray], np.ndarray],
-    subgoal_dim: Optional[int] = None,
+    subgoal_dim: int | None = None,
 ) -> tuple[np.ndarray, PolicyState]:
     """Re-plan the subgoal of each env whose episode starts, whose desired goal changed or whose subgoal has been
     held for ``subgoal_update_interval`` steps; then act toward the subgoals.

@@ -68,7 +68,9 @@ def awr_loss(log_prob: th.Tensor, weights: th.Tensor) -> th.Tensor:
     """Advantage-weighted maximum likelihood: ``-mean(w * log pi(x | c))``."""
     _check_rows("log_prob", log_prob, weights.shape[0])
     if log_prob.shape != weights.shape:
-        raise ValueError(f"log_prob: expected the shape of the weights {tuple(weights.shape)}, found {tuple(log_prob.shape)}")
+        raise ValueError(
+            f"log_prob: expected the shape of the weights {tuple(weights.shape)}, found {tuple(log_prob.shape)}"
+        )
     return -(weights * log_prob).mean()
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -97,7 +97,7 @@ def describes(obj: Any, cls: type, *names: str) -> bool:
 
 def export_mlp(
     seq: nn.Module, prefix: str, arrays: dict[str, np.ndarray], copy: bool
-) -> Optional[list[dict[str, Any]]]:
+) -> list[dict[str, Any]] | None:
     """The NumPy spec of an MLP (an ``nn.Sequential`` of, or one, Linear / LayerNorm / exact GELU / Identity).
 
     A Linear stores its weight transposed (``.w``, ``[fan_in, fan_out]``: BLAS reads the transposed view as it
@@ -192,7 +192,7 @@ class EnsembleMLP(nn.Module):
                     ]
         return upcast(th.stack(hs))  # float32 out (a no-op in float32): TD targets are float32 under bf16 autocast
 
-    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> Optional[dict[str, Any]]:
+    def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The NumPy spec of the ensemble: per layer ``i`` the members' stacked weights ``f"{prefix}.{i}.w"``
         (``[n, fan_in, fan_out]``), biases ``.b`` (``[n, 1, fan_out]``) and, with LayerNorm, ``.ln_w`` / ``.ln_b``
         (``[n, 1, fan_out]``); GELU after every hidden layer, then the LayerNorm (eps 1e-5, ``F.layer_norm``'s).
@@ -225,7 +225,9 @@ class GoalRep(nn.Module):
     :param layer_norm: LayerNorm in the MLP
     """
 
-    def __init__(self, obs_dim: int, goal_dim: int, hidden: Sequence[int], rep_dim: int, layer_norm: bool = True) -> None:
+    def __init__(
+        self, obs_dim: int, goal_dim: int, hidden: Sequence[int], rep_dim: int, layer_norm: bool = True
+    ) -> None:
         super().__init__()
         self.rep_dim = rep_dim
         self.net = mlp(obs_dim + goal_dim, hidden, rep_dim, layer_norm=layer_norm)

@@ -15,7 +15,7 @@ import warnings
 import zipfile
 from collections import deque
 from collections.abc import Mapping
-from typing import Any, ClassVar, Optional, TypeVar, Union
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -26,12 +26,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_nfhiql.common import allocator, sources
+from sb3_nfhiql.common import allocator, save_util, sources
 from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
 from sb3_nfhiql.common.episodes import DatasetWarning, subsample_loaded, training_warnings
 from sb3_nfhiql.common.networks import polyak_update
-from sb3_nfhiql.common import save_util
 from sb3_nfhiql.common.precision import check_precision, training_autocast
 from sb3_nfhiql.common.utils import (
     CheckpointError,
@@ -92,22 +91,22 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
 
     def __init__(
         self,
-        policy: Union[str, type],
-        env: Optional[Union[GymEnv, str]],
-        dataset: Union[str, os.PathLike, GoalDataset, None],
-        learning_rate: Union[float, Schedule],
+        policy: str | type,
+        env: GymEnv | str | None,
+        dataset: str | os.PathLike | GoalDataset | None,
+        learning_rate: float | Schedule,
         batch_size: int,
         sampling: GoalSampling,
-        policy_kwargs: Optional[dict[str, Any]] = None,
-        max_grad_norm: Optional[float] = None,
-        compile_losses: Optional[bool] = None,
-        matmul_precision: Optional[str] = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        max_grad_norm: float | None = None,
+        compile_losses: bool | None = None,
+        matmul_precision: str | None = None,
         keep_freed_memory: bool = True,
-        dataset_kwargs: Optional[dict[str, Any]] = None,
-        tensorboard_log: Optional[str] = None,
+        dataset_kwargs: dict[str, Any] | None = None,
+        tensorboard_log: str | None = None,
         verbose: int = 0,
-        device: Union[th.device, str] = "auto",
-        seed: Optional[int] = None,
+        device: th.device | str = "auto",
+        seed: int | None = None,
         precision: str = "fp32",
     ) -> None:
         check_matmul_precision(matmul_precision)
@@ -150,12 +149,12 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         # Random streams saved with a checkpoint (empty: nothing to restore).
         self.sampler_rng_state = th.zeros(0, dtype=th.uint8)
         self.torch_rng_state = th.zeros(0, dtype=th.uint8)
-        self._loss_fn: Optional[Any] = None
+        self._loss_fn: Any | None = None
         self.dataset_kwargs = dict(dataset_kwargs or {})
         # Kept so that a loaded model can reload the same data by name; the data itself is never pickled.
         self.dataset_source = None if dataset is None or isinstance(dataset, GoalDataset) else os.fspath(dataset)
         self.dataset = self._resolve_dataset(dataset, **self.dataset_kwargs)
-        self.sampler: Optional[GoalRelabelSampler] = None
+        self.sampler: GoalRelabelSampler | None = None
         if self.env is None:
             if self.dataset is None:
                 # load() fills the spaces in afterwards from the saved data
@@ -177,7 +176,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             )
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
-        self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule, **self._policy_args())
+        self.policy = self.policy_class(
+            self.observation_space, self.action_space, self.lr_schedule, **self._policy_args()
+        )
         self.policy = self.policy.to(self.device)
         if isinstance(self.dataset, GoalDataset):
             # Resolved already: by __init__ (dataset_kwargs applied), or given to load() as it is.
@@ -189,7 +190,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         return dict(self.policy_kwargs)
 
     @staticmethod
-    def _resolve_dataset(dataset: Union[str, os.PathLike, GoalDataset, None], **kwargs: Any) -> Optional[GoalDataset]:
+    def _resolve_dataset(dataset: str | os.PathLike | GoalDataset | None, **kwargs: Any) -> GoalDataset | None:
         """A :class:`GoalDataset` subsampled by ``kwargs`` (any other option is a ``TypeError``: it is never dropped);
         a name or a path read by the installed loader (:mod:`.sources`)."""
         if dataset is None:
@@ -198,7 +199,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             return subsample_loaded(dataset, kwargs, "dataset_kwargs") if kwargs else dataset
         return sources.load_dataset(dataset, **kwargs)
 
-    def set_dataset(self, dataset: Union[str, os.PathLike, GoalDataset], **kwargs: Any) -> None:
+    def set_dataset(self, dataset: str | os.PathLike | GoalDataset, **kwargs: Any) -> None:
         """Attach the training data (checked against the model's spaces) and build the sampler on the model's device.
 
         :param dataset: a :class:`GoalDataset`, or a path or a name for the installed loader
@@ -252,7 +253,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
                     f"dataset field {field!r}: expected width {dim} (the model's spaces), found {found[field]}"
                 )
 
-    def get_env(self) -> Optional[VecEnv]:
+    def get_env(self) -> VecEnv | None:
         """The env, or without one a stand-in with the model's spaces that cannot be stepped (for callbacks)."""
         if self.env is not None:
             return self.env
@@ -324,7 +325,12 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             self._loss_fn = None
 
     def _setup_offline_learn(
-        self, total_timesteps: int, callback: MaybeCallback, reset_num_timesteps: bool, tb_log_name: str, progress_bar: bool
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback,
+        reset_num_timesteps: bool,
+        tb_log_name: str,
+        progress_bar: bool,
     ) -> tuple[int, BaseCallback]:
         # SB3's _setup_learn resets an env; offline training needs none.
         self.start_time = time.time_ns()
@@ -350,7 +356,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self: SelfOffline,
         total_timesteps: int,
         callback: MaybeCallback = None,
-        log_interval: Optional[int] = 1000,
+        log_interval: int | None = 1000,
         tb_log_name: str = "run",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
@@ -366,7 +372,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         """
         if self.sampler is None:
             if self.dataset_source is None:
-                raise ValueError("dataset: expected a dataset to train on (pass dataset=... or call set_dataset), found None")
+                raise ValueError(
+                    "dataset: expected a dataset to train on (pass dataset=... or call set_dataset), found None"
+                )
             self.set_dataset(self.dataset_source)
         if not (isinstance(total_timesteps, (int, np.integer)) and total_timesteps >= 0):
             raise ValueError(f"total_timesteps: expected an integer >= 0, found {total_timesteps!r}")
@@ -428,7 +436,12 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         opt.step()
 
     # ---- saving -----------------------------------------------------------------------------------------
-    def save(self, path: Union[str, pathlib.Path, io.BufferedIOBase], exclude: Optional[list[str]] = None, include: Optional[list[str]] = None) -> None:  # type: ignore[override]
+    def save(  # type: ignore[override]
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: list[str] | None = None,
+        include: list[str] | None = None,
+    ) -> None:
         """SB3's zip plus a plain-data manifest (:mod:`sb3_nfhiql.common.save_util`), so that :meth:`load` needs no
         unpickling. A path is written to a temporary file in the same folder and renamed: a crash mid-save keeps the
         old one. A model with non-finite parameters is refused rather than written over a good one."""
@@ -465,9 +478,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     def load(  # type: ignore[override]
         cls,
         path: Any,
-        env: Optional[GymEnv] = None,
-        device: Union[th.device, str] = "auto",
-        custom_objects: Optional[dict[str, Any]] = None,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
         allow_pickle: bool = False,
         **kwargs: Any,
     ):

@@ -4,7 +4,7 @@ the flat algorithms (GCBC, GCIQL, NF-GCIQL) build on."""
 
 from __future__ import annotations
 
-from typing import Any, Optional, Union
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -33,7 +33,9 @@ NUMPY_PREDICT_MAX_WORK = 512 * 512
 
 def goal_space_dims(observation_space: spaces.Space) -> tuple[int, int]:
     """``(obs_dim, goal_dim)`` of a goal-env Dict space; a clear error for anything else."""
-    if not isinstance(observation_space, spaces.Dict) or not {"observation", "desired_goal"} <= set(observation_space.spaces):
+    if not isinstance(observation_space, spaces.Dict) or not (
+        {"observation", "desired_goal"} <= set(observation_space.spaces)
+    ):
         raise ValueError(
             "observation_space: expected a Dict with 'observation' and 'desired_goal' (wrap flat envs with "
             f"sb3_nfhiql.make_goal_env), found {observation_space}"
@@ -86,7 +88,7 @@ class GoalConditionedPolicy(BasePolicy):
         temperature: float = 1.0,
         normalize_observations: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: Optional[dict[str, Any]] = None,
+        optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -154,7 +156,7 @@ class GoalConditionedPolicy(BasePolicy):
             return 1
         return shape[0] if len(shape) == 2 else 1
 
-    def _as_batch(self, observation: Union[dict[str, np.ndarray], Any]) -> tuple[np.ndarray, np.ndarray, bool]:
+    def _as_batch(self, observation: dict[str, np.ndarray] | Any) -> tuple[np.ndarray, np.ndarray, bool]:
         """``(obs [n, obs_dim], goal [n, goal_dim], unbatched)`` as float32, or a ValueError naming the key."""
         return as_goal_batch(observation, self.obs_dim, self.goal_dim)
 
@@ -164,7 +166,7 @@ class GoalConditionedPolicy(BasePolicy):
         return head.sample(context, temperature=self.temperature)
 
     # ---- the NumPy spec: the deterministic policy as data, for the NumPy runtime ----------------------------
-    def numpy_spec(self, copy: bool = True, *, missing: Optional[list[str]] = None) -> Optional[NumpySpec]:
+    def numpy_spec(self, copy: bool = True, *, missing: list[str] | None = None) -> NumpySpec | None:
         """The deterministic policy as a JSON-able spec and its arrays (the format of
         :mod:`sb3_nfhiql.common.runtime`), or None where a part has no NumPy pass (PyTorch then predicts).
 
@@ -190,7 +192,7 @@ class GoalConditionedPolicy(BasePolicy):
                     action_dim=self.action_dim)
         return spec, arrays
 
-    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> Optional[dict[str, Any]]:
+    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> dict[str, Any] | None:
         """The spec entries of the actors (``kind``, contexts, heads), their arrays written into ``arrays``; None
         here: a policy that does not describe its actors predicts with PyTorch.
 
@@ -203,7 +205,7 @@ class GoalConditionedPolicy(BasePolicy):
 
     def _export_head(
         self, name: str, prefix: str, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]
-    ) -> Optional[dict[str, Any]]:
+    ) -> dict[str, Any] | None:
         """The spec of the head ``self.<name>``, or None, noted in ``missing``.
 
         :param name: attribute of the head
@@ -225,7 +227,7 @@ class GoalConditionedPolicy(BasePolicy):
         return [t for m in self.modules() if getattr(m, "export_derives_arrays", False) for t in m.parameters()]
 
     # ---- the NumPy forward pass of deterministic CPU predict ---------------------------------------------
-    def _numpy_policy(self, deterministic: bool, rows: int = 1) -> Optional[NumpyPolicy]:
+    def _numpy_policy(self, deterministic: bool, rows: int = 1) -> NumpyPolicy | None:
         """The cached NumPy policy on views of the weights, or None where PyTorch must predict (stochastic
         actions, another device, a head or layer the NumPy pass does not have, batches too large for it)."""
         if not (deterministic and self.numpy_predict):
@@ -240,7 +242,7 @@ class GoalConditionedPolicy(BasePolicy):
             return None
         return engine
 
-    def _build_numpy_policy(self) -> Union[NumpyPolicy, bool]:
+    def _build_numpy_policy(self) -> NumpyPolicy | bool:
         if self.device.type != "cpu":
             return False
         exported = self.numpy_spec(copy=False)
@@ -257,11 +259,11 @@ class GoalConditionedPolicy(BasePolicy):
         # may replace or move them (training mode, loading, moving, casting).
         self.__dict__["_numpy_engine"] = None
 
-    def train(self, mode: bool = True) -> "GoalConditionedPolicy":
+    def train(self, mode: bool = True) -> GoalConditionedPolicy:
         self._drop_numpy_policy()
         return super().train(mode)
 
-    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> "GoalConditionedPolicy":
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> GoalConditionedPolicy:
         self._drop_numpy_policy()
         return super()._apply(fn, *args, **kwargs)
 
@@ -312,11 +314,11 @@ class FlatGoalPolicy(GoalConditionedPolicy):
         action_space: spaces.Box,
         lr_schedule: Schedule,
         actor_head: str = "gaussian",
-        actor_kwargs: Optional[dict[str, Any]] = None,
+        actor_kwargs: dict[str, Any] | None = None,
         temperature: float = 1.0,
         normalize_observations: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: Optional[dict[str, Any]] = None,
+        optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
         if actor_head not in ACTOR_HEADS:
             raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
@@ -333,7 +335,8 @@ class FlatGoalPolicy(GoalConditionedPolicy):
         )
 
     def _build_networks(self) -> None:
-        """The trainable modules; subclasses (GCIQL's critic) add theirs (a module named ``target_*`` stays out of the optimiser)."""
+        """The trainable modules; subclasses (GCIQL's critic) add theirs (a module named ``target_*`` stays out of the
+        optimiser)."""
         self.actor = make_head(self.actor_head, self.action_dim, self.obs_dim + self.goal_dim, self.actor_kwargs)
 
     def actor_context(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
@@ -343,7 +346,7 @@ class FlatGoalPolicy(GoalConditionedPolicy):
     def flow_heads(self) -> list[ConditionalHead]:
         return [self.actor]
 
-    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> Optional[dict[str, Any]]:
+    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> dict[str, Any] | None:
         """The actor on the context ``[s; g]`` of scaled inputs, then the clip (see :meth:`numpy_spec`)."""
         if not describes(self, FlatGoalPolicy, "actor_context", "act"):
             # the spec states FlatGoalPolicy's context and act: a subclass that changed them would get a stale pass
@@ -364,10 +367,10 @@ class FlatGoalPolicy(GoalConditionedPolicy):
     def predict(  # type: ignore[override]
         self,
         observation: dict[str, np.ndarray],
-        state: Optional[Any] = None,
-        episode_start: Optional[np.ndarray] = None,
+        state: Any | None = None,
+        episode_start: np.ndarray | None = None,
         deterministic: bool = False,
-    ) -> tuple[np.ndarray, Optional[Any]]:
+    ) -> tuple[np.ndarray, Any | None]:
         """Flat action for each env; the policy is stateless, so ``state`` comes back unchanged.
 
         :param observation: Dict with ``observation`` and ``desired_goal`` (finite values), unbatched or

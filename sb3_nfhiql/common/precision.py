@@ -14,7 +14,7 @@ true bfloat16 operands, which is what its fast kernels need: docs/DESIGN.md, "Pr
 from __future__ import annotations
 
 from contextlib import AbstractContextManager, nullcontext
-from typing import Any, Optional
+from typing import Any
 
 import torch as th
 
@@ -29,7 +29,7 @@ def _cpu_flags() -> dict[str, Any]:
         return {}
 
 
-def bf16_unsupported(device: th.device) -> Optional[str]:
+def bf16_unsupported(device: th.device) -> str | None:
     """Why ``device`` cannot train in bfloat16 at speed, or None where it can.
 
     A CPU needs AVX512-BF16 or AMX-BF16: without them oneDNN emulates bfloat16 and a step gets slower, not faster.
@@ -49,7 +49,7 @@ def bf16_unsupported(device: th.device) -> Optional[str]:
     return f"bfloat16 training is implemented for 'cpu' and 'cuda' devices, found {device.type!r}"
 
 
-def check_precision(precision: Any, device: Optional[th.device] = None) -> None:
+def check_precision(precision: Any, device: th.device | None = None) -> None:
     """Refuse an unknown ``precision``, and ``"bf16"`` on a device without bfloat16 hardware.
 
     :param precision: the value given

@@ -26,7 +26,7 @@ import json
 import os
 import zipfile
 from collections.abc import Iterable
-from typing import Any, Optional, Union
+from typing import Any
 
 import numpy as np
 
@@ -200,7 +200,7 @@ class SpecRunner:
 
     @classmethod
     def _step(
-        cls, step: tuple[Any, ...], x: np.ndarray, features: np.ndarray, log_det: Optional[np.ndarray] = None
+        cls, step: tuple[Any, ...], x: np.ndarray, features: np.ndarray, log_det: np.ndarray | None = None
     ) -> np.ndarray:
         """One transform on ``x``, which must be the caller's own array: a coupling updates it in place.
 
@@ -291,13 +291,13 @@ class NumpyPolicy(SpecRunner):
     :param path: a file written by ``sb3_nfhiql.deploy.export_numpy``
     """
 
-    def __init__(self, path: Union[str, os.PathLike]) -> None:
+    def __init__(self, path: str | os.PathLike) -> None:
         self._setup(*read_export(path))
 
     @classmethod
     def from_spec(
         cls, spec: dict[str, Any], arrays: dict[str, np.ndarray], sources: Iterable[Any] = ()
-    ) -> "NumpyPolicy":
+    ) -> NumpyPolicy:
         """The policy of a spec in memory (no file).
 
         :param spec: the policy's spec
@@ -311,7 +311,7 @@ class NumpyPolicy(SpecRunner):
         return self
 
     @classmethod
-    def from_policy(cls, model: Any) -> "NumpyPolicy":
+    def from_policy(cls, model: Any) -> NumpyPolicy:
         """The NumPy policy of a model in memory, on views of its CPU weights (no file, no copy): what the
         package's policies run for ``predict(..., deterministic=True)`` on the CPU.
 
@@ -379,10 +379,10 @@ class NumpyPolicy(SpecRunner):
     def predict(
         self,
         observation: dict[str, np.ndarray],
-        state: Optional[PolicyState] = None,
-        episode_start: Optional[np.ndarray] = None,
+        state: PolicyState | None = None,
+        episode_start: np.ndarray | None = None,
         deterministic: bool = True,
-    ) -> tuple[np.ndarray, Optional[PolicyState]]:
+    ) -> tuple[np.ndarray, PolicyState | None]:
         """Deterministic action(s) for a Dict observation, unbatched or ``(n_envs, dim)``.
 
         :param observation: Dict with ``observation`` and ``desired_goal`` (finite values)
@@ -432,7 +432,7 @@ def with_contexts(spec: dict[str, Any]) -> dict[str, Any]:
     return spec
 
 
-def read_export(path: Union[str, os.PathLike]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def read_export(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The spec and arrays of a file written by ``export_numpy``.
 
     :param path: the ``.npz`` file

@@ -19,7 +19,7 @@ import math
 import sys
 import warnings
 import zipfile
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -215,7 +215,7 @@ def build_manifest(model: Any, data_bytes: bytes, algorithm: str) -> dict[str, A
     }
 
 
-def read_manifest(zf: zipfile.ZipFile) -> Optional[dict[str, Any]]:
+def read_manifest(zf: zipfile.ZipFile) -> dict[str, Any] | None:
     if MANIFEST_NAME not in zf.namelist():
         return None
     return json.loads(zf.read(MANIFEST_NAME))
@@ -226,7 +226,7 @@ def safe_custom_objects(
     zf: zipfile.ZipFile,
     manifest: dict[str, Any],
     policy_aliases: dict[str, type],
-    custom_objects: Optional[dict[str, Any]],
+    custom_objects: dict[str, Any] | None,
 ) -> dict[str, Any]:
     """Every entry SB3 would unpickle, decoded from the manifest (or given by the caller), so that it unpickles none.
 
@@ -254,8 +254,8 @@ def safe_custom_objects(
     return {**given, **decoded}
 
 def open_checkpoint(
-    cls: type, path: Any, custom_objects: Optional[dict[str, Any]], allow_pickle: bool
-) -> tuple[str, io.BytesIO, Optional[dict[str, Any]], str, Optional[dict[str, Any]]]:
+    cls: type, path: Any, custom_objects: dict[str, Any] | None, allow_pickle: bool
+) -> tuple[str, io.BytesIO, dict[str, Any] | None, str, dict[str, Any] | None]:
     """Read and check a model zip before SB3's loader sees it.
 
     :param cls: the algorithm class ``load`` was called on

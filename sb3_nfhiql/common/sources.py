@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 import os
-from typing import Any, Callable, Union
+from typing import Any, Callable  # noqa: UP035 - the aliases below stay typing.Callable objects
 
 import gymnasium as gym
 
@@ -21,11 +21,11 @@ DatasetLoader = Callable[..., GoalDataset]
 EnvMaker = Callable[[str], gym.Env]
 
 # "module:function" until first use, so that installing them imports nothing heavy (MuJoCo, OGBench).
-_resolvers: dict[str, Union[str, Callable[..., Any]]] = {}
+_resolvers: dict[str, str | Callable[..., Any]] = {}
 
 
 def install(
-    dataset_loader: Union[str, DatasetLoader, None] = None, env_maker: Union[str, EnvMaker, None] = None
+    dataset_loader: str | DatasetLoader | None = None, env_maker: str | EnvMaker | None = None
 ) -> None:
     """Install the dataset loader and/or the env maker, as callables or as ``"module:function"`` import paths.
 
@@ -50,7 +50,7 @@ def _resolver(role: str) -> Callable[..., Any]:
     return resolver
 
 
-def load_dataset(source: Union[str, os.PathLike], **kwargs: Any) -> GoalDataset:
+def load_dataset(source: str | os.PathLike, **kwargs: Any) -> GoalDataset:
     """The dataset named by ``source`` (a path or a name), read by the installed loader."""
     return _resolver("dataset_loader")(source, **kwargs)
 

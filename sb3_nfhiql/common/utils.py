@@ -10,7 +10,7 @@ import pathlib
 import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import torch as th
@@ -22,13 +22,13 @@ from stable_baselines3.common.callbacks import ProgressBarCallback
 MATMUL_PRECISIONS = ("highest", "high", "medium")
 
 
-def check_matmul_precision(matmul_precision: Optional[str]) -> None:
+def check_matmul_precision(matmul_precision: str | None) -> None:
     if matmul_precision is not None and matmul_precision not in MATMUL_PRECISIONS:
         raise ValueError(f"matmul_precision: expected None or one of {MATMUL_PRECISIONS}, found {matmul_precision!r}")
 
 
 @contextmanager
-def float32_matmul_precision(precision: Optional[str]) -> Iterator[None]:
+def float32_matmul_precision(precision: str | None) -> Iterator[None]:
     """Run a block with torch's float32 matmul precision set to ``precision`` (None: leave it), then restore it,
     so that a model's setting never leaks into the user's other torch code."""
     if precision is None:
@@ -82,7 +82,7 @@ class DatasetOnlyEnv(gym.Env):
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         self.observation_space, self.action_space = observation_space, action_space
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> Any:
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> Any:
         raise RuntimeError("this model trains from a dataset and has no environment: pass env=... or use set_env()")
 
     def step(self, action: Any) -> Any:
@@ -135,7 +135,7 @@ def written_by(zf: zipfile.ZipFile) -> str:
     return "written by sb3-nfhiql 0.1.0 or earlier, or by another library"
 
 
-def foreign_library(zf: zipfile.ZipFile) -> Optional[str]:
+def foreign_library(zf: zipfile.ZipFile) -> str | None:
     """The module of the saved policy class when it is not this package's (SB3 writes it as plain JSON beside the
     pickled class), else None."""
     entry = _data(zf).get("policy_class")

@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import pathlib
 import time
-from typing import Optional, Union
 
 from sb3_nfhiql.datasets.generators import DEFAULT_EPISODE_LENGTH, DEFAULT_NUM_EPISODES, SPLIT_CODES, generate_dataset
 
@@ -31,7 +30,7 @@ BUILTIN_DATASETS: tuple[str, ...] = (
 )
 
 
-def default_cache_dir(cache_dir: Optional[Union[str, os.PathLike]] = None) -> pathlib.Path:
+def default_cache_dir(cache_dir: str | os.PathLike | None = None) -> pathlib.Path:
     """The cache folder in use (see the module docstring); not created here.
 
     :param cache_dir: explicit folder, wins over the environment variable
@@ -52,8 +51,8 @@ def _check_name(name: str) -> None:
 def builtin_dataset_filename(
     name: str,
     split: str = "train",
-    num_episodes: Optional[int] = None,
-    episode_length: Optional[int] = None,
+    num_episodes: int | None = None,
+    episode_length: int | None = None,
     seed: int = 0,
 ) -> str:
     """The cache file name of a built-in dataset split (see the module docstring)."""
@@ -80,10 +79,10 @@ def _format_size(num_bytes: int) -> str:
 def builtin_dataset_path(
     name: str,
     split: str = "train",
-    num_episodes: Optional[int] = None,
-    episode_length: Optional[int] = None,
+    num_episodes: int | None = None,
+    episode_length: int | None = None,
     seed: int = 0,
-    cache_dir: Optional[Union[str, os.PathLike]] = None,
+    cache_dir: str | os.PathLike | None = None,
     n_workers: int = 1,
     verbose: int = 1,
 ) -> pathlib.Path:

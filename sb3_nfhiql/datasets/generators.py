@@ -1,4 +1,5 @@
-"""Generators of OGBench-format datasets (OGBench's noisy-oracle recipes), for machines that cannot download OGBench's files.
+"""Generators of OGBench-format datasets (OGBench's noisy-oracle recipes), for machines that cannot download
+OGBench's files.
 
 The output is what ``ogbench.download_datasets`` would give: an ``np.savez_compressed`` file with ``observations``
 float32 ``[N, obs_dim]``, ``actions`` float32 in ``[-1, 1]``, ``terminals`` bool (True on each episode's last row),
@@ -25,7 +26,7 @@ import pathlib
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import numpy as np
 
@@ -33,7 +34,7 @@ SPLIT_CODES = {"train": 0, "val": 1}
 DEFAULT_EPISODE_LENGTH = 1001
 DEFAULT_NUM_EPISODES = {"train": 1000, "val": 100}
 
-PathLike = Union[str, os.PathLike]
+PathLike = Union[str, os.PathLike]  # noqa: UP007 - a runtime alias, kept as it was
 
 
 def _episode_seeds(seed: int, split: str, episode: int, attempt: int = 0) -> tuple[int, int, np.random.Generator]:
@@ -276,8 +277,8 @@ def collect_episodes(
     split: str = "train",
     n_workers: int = 1,
     progress_bar: bool = True,
-    chunk_size: Optional[int] = None,
-    mp_context: Optional[str] = None,
+    chunk_size: int | None = None,
+    mp_context: str | None = None,
     **kwargs: Any,
 ) -> dict[str, np.ndarray]:
     """Collect episodes with OGBench's scripted oracles and return the concatenated arrays.
@@ -308,7 +309,7 @@ def collect_episodes(
     if chunk_size is None:
         chunk_size = max(1, min(50 if kind == "pointmaze" else 10, -(-num_episodes // (4 * n_workers))))
     chunks = [list(range(s, min(s + chunk_size, num_episodes))) for s in range(0, num_episodes, chunk_size)]
-    results: list[Optional[list[dict[str, np.ndarray]]]] = [None] * len(chunks)
+    results: list[list[dict[str, np.ndarray]] | None] = [None] * len(chunks)
     bar = tqdm(total=num_episodes, desc=f"{env_id} ({split})", unit="ep", disable=not progress_bar)
     try:
         if n_workers == 1:
@@ -356,7 +357,7 @@ def save_npz_atomic(path: PathLike, arrays: dict[str, np.ndarray]) -> pathlib.Pa
 def generate_dataset(
     name: str,
     path: PathLike,
-    num_episodes: Optional[int] = None,
+    num_episodes: int | None = None,
     episode_length: int = DEFAULT_EPISODE_LENGTH,
     seed: int = 0,
     split: str = "train",
@@ -395,7 +396,7 @@ def generate_dataset(
 def generate_pointmaze_dataset(
     path: PathLike,
     maze: str = "medium",
-    num_episodes: Optional[int] = None,
+    num_episodes: int | None = None,
     episode_length: int = DEFAULT_EPISODE_LENGTH,
     seed: int = 0,
     split: str = "train",
@@ -436,7 +437,7 @@ def generate_pointmaze_dataset(
 def generate_manipspace_dataset(
     path: PathLike,
     env_id: str = "cube-single-v0",
-    num_episodes: Optional[int] = None,
+    num_episodes: int | None = None,
     episode_length: int = DEFAULT_EPISODE_LENGTH,
     seed: int = 0,
     split: str = "train",

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any
 
 from sb3_nfhiql.common.dataset import READER_KWARGS, SPLITS, GoalDataset, PathLike, check_fraction, check_num_episodes
 from sb3_nfhiql.datasets.cache import BUILTIN_DATASETS, builtin_dataset_path
@@ -28,9 +28,9 @@ __all__ = ["load_dataset"]
 
 
 def load_dataset(
-    source: Union[GoalDataset, PathLike],
-    fraction: Optional[float] = None,
-    num_episodes: Optional[int] = None,
+    source: GoalDataset | PathLike,
+    fraction: float | None = None,
+    num_episodes: int | None = None,
     seed: int = 0,
     split: str = "train",
     **kwargs: Any,

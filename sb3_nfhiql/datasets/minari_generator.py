@@ -18,11 +18,11 @@ import shutil
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import numpy as np
 
-PathLike = Union[str, os.PathLike]
+PathLike = Union[str, os.PathLike]  # noqa: UP007 - a runtime alias, kept as it was
 
 
 @contextmanager
@@ -78,7 +78,7 @@ def collect_robotics_pointmaze_episode(
 def generate_minari_pointmaze(
     data_dir: PathLike,
     env_id: str = "PointMaze_Medium-v3",
-    dataset_id: Optional[str] = None,
+    dataset_id: str | None = None,
     num_episodes: int = 100,
     episode_length: int = 1000,
     seed: int = 0,

@@ -18,8 +18,8 @@ from sb3_nfhiql.envs.goal_env import (
     registered_goal_env_ids,
 )
 from sb3_nfhiql.envs.goal_rewards import GoalPart, GoalSuccessRule, ogbench_success_rule
-from sb3_nfhiql.envs.wrappers import OGBenchGoalEnv, RoboticsMazeGoalEnv, TaskSchedule, robotics_maze_tasks
 from sb3_nfhiql.envs.maze_oracle import MazeOracle, MazeOraclePolicy, RandomPolicy, bfs_distances
+from sb3_nfhiql.envs.wrappers import OGBenchGoalEnv, RoboticsMazeGoalEnv, TaskSchedule, robotics_maze_tasks
 
 register_goal_envs()
 

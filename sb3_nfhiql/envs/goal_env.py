@@ -23,7 +23,7 @@ episodes) to change the time limit.
 from __future__ import annotations
 
 import warnings
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 
@@ -151,7 +151,7 @@ def is_robotics_maze_id(env_id: str) -> bool:
     return "gymnasium_robotics" in _entry_point(env_id)
 
 
-def goal_env_time_limit(env_id: str) -> Optional[int]:
+def goal_env_time_limit(env_id: str) -> int | None:
     """The default time limit :func:`make_goal_env` applies to ``env_id`` (None: the env's registered one)."""
     env_id = _strip_namespace(env_id)
     if is_ogbench_id(env_id):
@@ -165,7 +165,7 @@ def goal_env_time_limit(env_id: str) -> Optional[int]:
 def make_goal_env(
     env_id: str,
     task_id: TaskSpec = None,
-    max_episode_steps: Optional[int] = None,
+    max_episode_steps: int | None = None,
     terminate_on_success: bool = True,
     **kwargs: Any,
 ) -> gym.Env:
@@ -214,8 +214,8 @@ class GoalEnvFactory:
         self,
         env_id: str,
         task_id: TaskSpec = None,
-        max_episode_steps: Optional[int] = None,
-        wrapper: Optional[Any] = None,
+        max_episode_steps: int | None = None,
+        wrapper: Any | None = None,
         **kwargs: Any,
     ) -> None:
         self.env_id = env_id
@@ -236,9 +236,9 @@ def make_goal_vec_env(
     env_id: str,
     n_envs: int = 1,
     task_id: TaskSpec = None,
-    seed: Optional[int] = None,
-    vec_env_cls: Optional[type] = None,
-    vec_env_kwargs: Optional[dict[str, Any]] = None,
+    seed: int | None = None,
+    vec_env_cls: type | None = None,
+    vec_env_kwargs: dict[str, Any] | None = None,
     monitor: bool = False,
     **env_kwargs: Any,
 ):
@@ -264,7 +264,7 @@ def make_goal_vec_env(
     return vec_env
 
 
-def _registered_goal_env(goal_env_id: str, time_limit: Optional[int] = None, **kwargs: Any) -> gym.Env:
+def _registered_goal_env(goal_env_id: str, time_limit: int | None = None, **kwargs: Any) -> gym.Env:
     """Entry point of the ``sb3_nfhiql/...`` ids registered in gymnasium."""
     kwargs.pop("max_episode_steps", None)
     return make_goal_env(goal_env_id, max_episode_steps=time_limit, **kwargs)

@@ -19,7 +19,7 @@ Tolerances are 0.04 to 1 m, so the rule and OGBench can only disagree on a state
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +49,7 @@ class GoalPart:
     name: str
     start: int
     stop: int
-    tol: Optional[float]
+    tol: float | None
 
     def reached(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
         """Whether the part is reached, ``bool [...]`` over the leading axes.

@@ -7,7 +7,7 @@ transition, so the next-cell table is computed once per goal cell here instead (
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -165,7 +165,7 @@ class MazeOraclePolicy:
         direct_in_goal_cell: bool = True,
         kp: float = 10.0,
         kd: float = 1.0,
-        seed: Optional[int] = 0,
+        seed: int | None = 0,
     ) -> None:
         if controller not in ("velocity", "pd"):
             raise ValueError(f"controller: expected 'velocity' or 'pd', found {controller!r}")
@@ -176,7 +176,7 @@ class MazeOraclePolicy:
         self.kp, self.kd = kp, kd
         self.rng = np.random.default_rng(seed)
 
-    def action(self, pos: np.ndarray, goal: np.ndarray, vel: Optional[np.ndarray] = None) -> np.ndarray:
+    def action(self, pos: np.ndarray, goal: np.ndarray, vel: np.ndarray | None = None) -> np.ndarray:
         """Noise-free actions for positions ``pos`` ``[N, 2]``, goals ``[N, 2]`` (and velocities, for ``"pd"``)."""
         if self.controller == "velocity":
             return self.oracle.direction(pos, goal, self.direct_in_goal_cell)
@@ -187,10 +187,10 @@ class MazeOraclePolicy:
     def predict(
         self,
         observation: dict[str, np.ndarray],
-        state: Optional[Any] = None,
-        episode_start: Optional[np.ndarray] = None,
+        state: Any | None = None,
+        episode_start: np.ndarray | None = None,
         deterministic: bool = True,
-    ) -> tuple[np.ndarray, Optional[Any]]:
+    ) -> tuple[np.ndarray, Any | None]:
         """SB3's ``predict`` on a batch of Dict observations."""
         obs = np.atleast_2d(np.asarray(observation["observation"], dtype=np.float64))
         goal = np.atleast_2d(np.asarray(observation["desired_goal"], dtype=np.float64))[:, :2]
@@ -208,16 +208,16 @@ class RandomPolicy:
     :param seed: seed
     """
 
-    def __init__(self, action_dim: int, seed: Optional[int] = 0) -> None:
+    def __init__(self, action_dim: int, seed: int | None = 0) -> None:
         self.action_dim = action_dim
         self.rng = np.random.default_rng(seed)
 
     def predict(
         self,
         observation: dict[str, np.ndarray],
-        state: Optional[Any] = None,
-        episode_start: Optional[np.ndarray] = None,
+        state: Any | None = None,
+        episode_start: np.ndarray | None = None,
         deterministic: bool = True,
-    ) -> tuple[np.ndarray, Optional[Any]]:
+    ) -> tuple[np.ndarray, Any | None]:
         n = len(np.atleast_2d(observation["observation"]))
         return self.rng.uniform(-1.0, 1.0, (n, self.action_dim)).astype(np.float32), state

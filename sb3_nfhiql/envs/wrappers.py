@@ -11,7 +11,7 @@ of goals: SB3's ``check_env`` calls it on any env whose observation holds ``achi
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, Optional, SupportsFloat, Union
+from typing import Any, SupportsFloat, Union
 
 import gymnasium as gym
 import numpy as np
@@ -19,7 +19,7 @@ from gymnasium import spaces
 
 from sb3_nfhiql.envs.goal_rewards import GoalSuccessRule, ogbench_success_rule
 
-TaskSpec = Union[None, int, Sequence[int]]
+TaskSpec = Union[None, int, Sequence[int]]  # noqa: UP007 - a public runtime alias, kept as it was
 # gymnasium-robotics mazes report success (and pay the sparse reward) within this distance of the goal.
 _MAZE_SUCCESS_RADIUS = 0.45
 
@@ -41,7 +41,7 @@ class TaskSchedule:
                 raise ValueError("task_id: expected None, an int or a non-empty sequence of ints")
         self._next = 0
 
-    def next(self) -> Optional[int]:
+    def next(self) -> int | None:
         if not self.task_ids:
             return None
         task = self.task_ids[self._next % len(self.task_ids)]
@@ -56,7 +56,7 @@ class _GoalWrapperBase(gym.Wrapper):
         super().__init__(env)
         self.terminate_on_success = terminate_on_success
         self._schedule = TaskSchedule(task_id)
-        self.cur_task_id: Optional[int] = None
+        self.cur_task_id: int | None = None
 
     def set_task(self, task_id: TaskSpec) -> None:
         """Change the task(s) injected on the following resets (usable through ``VecEnv.env_method``).
@@ -68,7 +68,7 @@ class _GoalWrapperBase(gym.Wrapper):
         self._schedule = schedule
 
     @property
-    def num_tasks(self) -> Optional[int]:
+    def num_tasks(self) -> int | None:
         """Number of fixed tasks (ids ``1..num_tasks``), None if unknown."""
         return None
 
@@ -82,10 +82,10 @@ class _GoalWrapperBase(gym.Wrapper):
     def task_ids(self) -> tuple[int, ...]:
         return self._schedule.task_ids
 
-    def _task_options(self, options: Optional[dict[str, Any]]) -> tuple[dict[str, Any], Optional[int]]:
+    def _task_options(self, options: dict[str, Any] | None) -> tuple[dict[str, Any], int | None]:
         raise NotImplementedError
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> tuple[dict, dict]:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         if seed is not None:
             # OGBench draws its start / goal noise from the global numpy RNG, not from env.np_random:
             # without this an explicit seed would not make resets reproducible.
@@ -107,7 +107,7 @@ class _GoalWrapperBase(gym.Wrapper):
     def _convert(self, obs: Any, info: dict, reset: bool) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
-    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Union[float, np.ndarray]:
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> float | np.ndarray:
         """The step reward for given goals, as gymnasium-robotics' GoalEnv defines it (HER relabels with it).
 
         :param achieved_goal: ``[goal_dim]`` or a batch ``[B, goal_dim]``
@@ -139,10 +139,10 @@ class OGBenchGoalEnv(_GoalWrapperBase):
         self.observation_space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
         self._goal = np.zeros(base.shape, np.float32)
         self._check_tasks(self.task_ids)
-        self._success_rule: Optional[GoalSuccessRule] = None
+        self._success_rule: GoalSuccessRule | None = None
 
     @property
-    def num_tasks(self) -> Optional[int]:
+    def num_tasks(self) -> int | None:
         return getattr(self.env.unwrapped, "num_tasks", None)
 
     @property
@@ -154,7 +154,7 @@ class OGBenchGoalEnv(_GoalWrapperBase):
             self._success_rule = ogbench_success_rule(self.env.unwrapped, goal_dim)
         return self._success_rule
 
-    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Union[float, np.ndarray]:
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> float | np.ndarray:
         """OGBench's step reward for given goals: ``float(success)`` (``success - 1``, or the manipulation tasks'
         per-object count, in OGBench's single-task mode).
 
@@ -166,7 +166,7 @@ class OGBenchGoalEnv(_GoalWrapperBase):
         reward = self.success_rule.reward(achieved_goal, desired_goal)
         return float(reward) if reward.ndim == 0 else reward
 
-    def _task_options(self, options: Optional[dict[str, Any]]) -> tuple[dict[str, Any], Optional[int]]:
+    def _task_options(self, options: dict[str, Any] | None) -> tuple[dict[str, Any], int | None]:
         options = dict(options or {})
         if "task_id" in options or "task_info" in options:
             return options, options.get("task_id")
@@ -175,7 +175,7 @@ class OGBenchGoalEnv(_GoalWrapperBase):
             options["task_id"] = task
         return options, task
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> tuple[dict, dict]:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         obs, info = super().reset(seed=seed, options=options)
         # OGBench picks the task itself when none is given: report the one it chose.
         if info["task_id"] is None:
@@ -244,10 +244,10 @@ class RoboticsMazeGoalEnv(_GoalWrapperBase):
         self._check_tasks(self.task_ids)
 
     @property
-    def num_tasks(self) -> Optional[int]:
+    def num_tasks(self) -> int | None:
         return self._num_tasks
 
-    def _task_options(self, options: Optional[dict[str, Any]]) -> tuple[dict[str, Any], Optional[int]]:
+    def _task_options(self, options: dict[str, Any] | None) -> tuple[dict[str, Any], int | None]:
         options = dict(options or {})
         if "goal_cell" in options or "reset_cell" in options:
             return options, None
@@ -265,7 +265,7 @@ class RoboticsMazeGoalEnv(_GoalWrapperBase):
         reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
         return obs, reward, terminated, truncated, info
 
-    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Union[float, np.ndarray]:
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> float | np.ndarray:
         """The maze's own reward for given goals (sparse: 1 within 0.45 of the goal, else 0; dense:
         ``exp(-distance)``); a maze without ``compute_reward`` gets the sparse rule, the one it reports as success.
 

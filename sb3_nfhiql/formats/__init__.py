@@ -15,8 +15,9 @@ line in :data:`FORMATS`. This package sits above ``sb3_nfhiql.common`` and below
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
 from sb3_nfhiql.formats import d4rl, minari, npz

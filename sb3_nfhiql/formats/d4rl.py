@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -63,7 +63,7 @@ def read(
 
 
 def read_file(
-    path: Path, *, name: Optional[str] = None, goal_indices: GoalIndices = None, clip_actions: bool = False
+    path: Path, *, name: str | None = None, goal_indices: GoalIndices = None, clip_actions: bool = False
 ) -> GoalDataset:
     """Read one D4RL-style file as it is (no split resolution).
 
@@ -100,7 +100,7 @@ def read_file(
         actions = _read_h5_dataset(file, "actions", where)
         if "achieved_goals" in file:
             goals = _read_h5_dataset(file, "achieved_goals", where)
-        ends: Optional[np.ndarray] = None
+        ends: np.ndarray | None = None
         present = [key for key in ("terminals", "timeouts") if key in file]
         for key in present:
             flags = as_bool_flags(key, _read_h5_dataset(file, key, where), where)

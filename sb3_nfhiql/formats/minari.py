@@ -24,7 +24,7 @@ import json
 import os
 import re
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -97,7 +97,7 @@ def read(
 def read_directory(
     directory: Path,
     split: str = "train",
-    name: Optional[str] = None,
+    name: str | None = None,
     *,
     goal_indices: GoalIndices = None,
     clip_actions: bool = False,
@@ -169,7 +169,7 @@ def minari_datasets_root() -> Path:
     return Path(root) if root is not None else Path.home() / ".minari" / "datasets"
 
 
-def minari_local_dataset_dir(dataset_id: str) -> Optional[Path]:
+def minari_local_dataset_dir(dataset_id: str) -> Path | None:
     """The directory of a locally installed Minari dataset, or None when there is none (nothing is downloaded).
 
     :param dataset_id: a Minari id such as ``"D4RL/pointmaze/large-v2"``
@@ -180,7 +180,7 @@ def minari_local_dataset_dir(dataset_id: str) -> Optional[Path]:
     return directory if _minari_data_dir(directory) is not None else None
 
 
-def _minari_data_dir(directory: Path) -> Optional[Path]:
+def _minari_data_dir(directory: Path) -> Path | None:
     """The folder holding ``main_data.hdf5`` and ``metadata.json``: ``directory/data`` or ``directory`` itself."""
     for candidate in (directory / "data", directory):
         if (candidate / "metadata.json").is_file():

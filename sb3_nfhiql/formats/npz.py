@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -55,7 +54,7 @@ def read(
 
 
 def read_file(
-    path: Path, *, name: Optional[str] = None, goal_indices: GoalIndices = None, clip_actions: bool = False
+    path: Path, *, name: str | None = None, goal_indices: GoalIndices = None, clip_actions: bool = False
 ) -> GoalDataset:
     """Read one ``.npz`` file as it is (no split resolution).
 

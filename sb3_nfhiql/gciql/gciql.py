@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any, ClassVar, Optional, TypeVar, Union
+from typing import Any, ClassVar, TypeVar
 
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
@@ -66,10 +66,10 @@ class GCIQL(OfflineGoalAlgorithm):
 
     def __init__(
         self,
-        policy: Union[str, type[GCIQLPolicy]] = "MultiInputPolicy",
-        env: Optional[Union[GymEnv, str]] = None,
-        dataset: Union[str, os.PathLike, GoalDataset, None] = None,
-        learning_rate: Union[float, Schedule] = 3e-4,
+        policy: str | type[GCIQLPolicy] = "MultiInputPolicy",
+        env: GymEnv | str | None = None,
+        dataset: str | os.PathLike | GoalDataset | None = None,
+        learning_rate: float | Schedule = 3e-4,
         batch_size: int = 1024,
         discount: float = 0.99,
         tau: float = 0.005,
@@ -83,16 +83,16 @@ class GCIQL(OfflineGoalAlgorithm):
         actor_p_trajgoal: float = 1.0,
         actor_p_randomgoal: float = 0.0,
         actor_geom_sample: bool = False,
-        max_grad_norm: Optional[float] = None,
-        compile_losses: Optional[bool] = None,
-        matmul_precision: Optional[str] = None,
+        max_grad_norm: float | None = None,
+        compile_losses: bool | None = None,
+        matmul_precision: str | None = None,
         keep_freed_memory: bool = True,
-        dataset_kwargs: Optional[dict[str, Any]] = None,
-        policy_kwargs: Optional[dict[str, Any]] = None,
-        tensorboard_log: Optional[str] = None,
+        dataset_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        tensorboard_log: str | None = None,
         verbose: int = 0,
-        device: Union[th.device, str] = "auto",
-        seed: Optional[int] = None,
+        device: th.device | str = "auto",
+        seed: int | None = None,
         precision: str = "fp32",
         _init_setup_model: bool = True,
     ) -> None:
@@ -158,7 +158,9 @@ class GCIQL(OfflineGoalAlgorithm):
         actor_loss = awr_loss(p.actor.log_prob(a, p.actor_context(s, g_actor)), weights)
 
         info = {
-            **prefixed("value", {"value_loss": value_loss.detach(), "v_mean": v.detach().mean(), "v_std": v.detach().std()}),
+            **prefixed(
+                "value", {"value_loss": value_loss.detach(), "v_mean": v.detach().mean(), "v_std": v.detach().std()}
+            ),
             **prefixed("critic", {"critic_loss": critic_loss.detach(), "q_mean": q.detach().mean()}),
             **prefixed(
                 "actor",

@@ -18,8 +18,8 @@ class GCIQLPolicy(FlatGoalPolicy):
 
     :param value_hidden: hidden widths of each critic head and of the value network
     :param value_layer_norm: LayerNorm in the critic and value networks
-    :param args: see :class:`sb3_nfhiql.common.policies.FlatGoalPolicy` (``actor_head``: ``"gaussian"`` by default, ``"flow"``
-        is NF-GCIQL)
+    :param args: see :class:`sb3_nfhiql.common.policies.FlatGoalPolicy` (``actor_head``: ``"gaussian"`` by default,
+        ``"flow"`` is NF-GCIQL)
     """
 
     def __init__(

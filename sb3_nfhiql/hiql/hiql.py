@@ -24,5 +24,5 @@ class HIQL(NFHIQL):
         tb_log_name: str = "HIQL",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
-    ) -> "HIQL":
+    ) -> HIQL:
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)

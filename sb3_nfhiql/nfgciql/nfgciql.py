@@ -24,5 +24,5 @@ class NFGCIQL(GCIQL):
         tb_log_name: str = "NFGCIQL",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
-    ) -> "NFGCIQL":
+    ) -> NFGCIQL:
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)

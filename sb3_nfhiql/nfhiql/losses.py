@@ -32,7 +32,7 @@ class HIQLPasses(NamedTuple):
     high_target: th.Tensor  # the subgoal the high-level policy must propose
 
 
-def hiql_passes(p: "NFHIQLPolicy", batch: HierarchicalBatch) -> HIQLPasses:
+def hiql_passes(p: NFHIQLPolicy, batch: HierarchicalBatch) -> HIQLPasses:
     """Every ``phi`` and ``V`` evaluation of one batch. Actor advantages use the mean of the two online heads."""
     s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
     s_k = p.scale_obs(batch.high_actor_target_observations)
@@ -95,7 +95,7 @@ def _awr_info(loss: th.Tensor, adv: th.Tensor, weights: th.Tensor, max_log_scale
     }
 
 
-def high_actor_loss(p: "NFHIQLPolicy", x: HIQLPasses, alpha: float) -> tuple[th.Tensor, Info]:
+def high_actor_loss(p: NFHIQLPolicy, x: HIQLPasses, alpha: float) -> tuple[th.Tensor, Info]:
     """``L_h = -mean(min(exp(beta_h * A_h), 100) * log pi_h(z_target | s, g))``,
     ``A_h = V(s_{t+k}, g) - V(s, g)``, ``z_target = phi(s, s_{t+k})`` (or the goal view of ``s_{t+k}``)."""
     weights = awr_weights(x.high_adv, alpha, MAX_AWR_WEIGHT)
@@ -103,7 +103,7 @@ def high_actor_loss(p: "NFHIQLPolicy", x: HIQLPasses, alpha: float) -> tuple[th.
     return loss, _awr_info(loss, x.high_adv, weights, p.high_actor.max_log_scale())
 
 
-def low_actor_loss(p: "NFHIQLPolicy", x: HIQLPasses, batch: HierarchicalBatch, alpha: float) -> tuple[th.Tensor, Info]:
+def low_actor_loss(p: NFHIQLPolicy, x: HIQLPasses, batch: HierarchicalBatch, alpha: float) -> tuple[th.Tensor, Info]:
     """``L_l = -mean(min(exp(beta_l * A_l), 100) * log pi_l(a | s, z))``,
     ``A_l = V(s', s_{t+k}) - V(s, s_{t+k})``, ``z = phi(s, s_{t+k})`` (or the goal view of ``s_{t+k}``)."""
     weights = awr_weights(x.low_adv, alpha, MAX_AWR_WEIGHT)

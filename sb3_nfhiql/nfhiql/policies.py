@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -27,7 +27,8 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     :param action_space: Box action space
     :param lr_schedule: learning-rate schedule of the single Adam optimiser
     :param rep_dim: size of the goal representation ``phi``
-    :param subgoal_space: ``"rep"``: subgoals are ``phi(s, s_{t+k})`` (HIQL); ``"state"``: the standardised future goal view
+    :param subgoal_space: ``"rep"``: subgoals are ``phi(s, s_{t+k})`` (HIQL); ``"state"``: the standardised future
+        goal view
     :param value_hidden: hidden widths of each value head and of ``goal_rep``
     :param value_layer_norm: LayerNorm in the value heads and ``goal_rep``
     :param actor_head: ``"flow"`` (NF-HIQL) or ``"gaussian"`` (HIQL), for both levels
@@ -52,15 +53,15 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         value_hidden: Sequence[int] = (512, 512, 512),
         value_layer_norm: bool = True,
         actor_head: str = "flow",
-        high_actor_head: Optional[str] = None,
-        low_actor_head: Optional[str] = None,
-        high_actor_kwargs: Optional[dict[str, Any]] = None,
-        low_actor_kwargs: Optional[dict[str, Any]] = None,
+        high_actor_head: str | None = None,
+        low_actor_head: str | None = None,
+        high_actor_kwargs: dict[str, Any] | None = None,
+        low_actor_kwargs: dict[str, Any] | None = None,
         subgoal_update_interval: int = 1,
         temperature: float = 1.0,
         normalize_observations: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: Optional[dict[str, Any]] = None,
+        optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
         if subgoal_space not in SUBGOAL_SPACES:
             raise ValueError(f"subgoal_space: expected one of {SUBGOAL_SPACES}, found {subgoal_space!r}")
@@ -133,7 +134,7 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     def flow_heads(self) -> list[ConditionalHead]:
         return [self.high_actor, self.low_actor]
 
-    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> Optional[dict[str, Any]]:
+    def _numpy_actors(self, arrays: dict[str, np.ndarray], copy: bool, missing: list[str]) -> dict[str, Any] | None:
         """The hierarchy as data: the high head on ``high_context(s, g)``, latent subgoals length-normalised,
         the low head on ``low_context(s, z)``, then the clip (see :meth:`numpy_spec`)."""
         if not describes(self, NFHIQLPolicy, "high_context", "low_context", "propose_subgoal", "act"):
@@ -169,13 +170,15 @@ class NFHIQLPolicy(GoalConditionedPolicy):
     @th.no_grad()
     def act(self, obs: th.Tensor, subgoal: th.Tensor, deterministic: bool) -> th.Tensor:
         """``a ~ pi_l(. | s, z)``, clipped to the action bounds."""
-        return self.clip_actions(self._sample(self.low_actor, self.low_context(self.scale_obs(obs), subgoal), deterministic))
+        return self.clip_actions(
+            self._sample(self.low_actor, self.low_context(self.scale_obs(obs), subgoal), deterministic)
+        )
 
     def predict(  # type: ignore[override]
         self,
         observation: dict[str, np.ndarray],
-        state: Optional[PolicyState] = None,
-        episode_start: Optional[np.ndarray] = None,
+        state: PolicyState | None = None,
+        episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, PolicyState]:
         """Hierarchical action: re-plan a subgoal per env when its episode starts, when it has been held for

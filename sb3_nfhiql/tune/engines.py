@@ -6,7 +6,7 @@ import importlib
 import os
 import pathlib
 from types import ModuleType
-from typing import Any, Union
+from typing import Any
 
 INSTALL_HINT = 'pip install "sb3-nfhiql[sweep]"'
 _PACKAGES = {"optuna": "optuna>=3.5", "ray": "ray[default]>=2.9"}
@@ -31,7 +31,7 @@ def require(name: str, what: str = "this command") -> ModuleType:
         ) from exc
 
 
-def journal_storage(path: Union[str, os.PathLike]) -> Any:
+def journal_storage(path: str | os.PathLike) -> Any:
     """An Optuna journal storage on one file, the storage that needs no server: every write is appended and
     flushed, so a killed process loses at most the trial it was running, and processes (also on several machines
     sharing the disk) may write to it together.

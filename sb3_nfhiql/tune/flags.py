@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any, Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from sb3_nfhiql.cli_checks import DEFAULT_ENV, add_debug  # noqa: F401 - the same flag and default as `train`
 
@@ -60,7 +61,7 @@ def standalone_main(
     command: str,
     add_parser: Callable[[Any], Any],
     run: Callable[[argparse.Namespace], Any],
-    argv: Optional[Sequence[str]],
+    argv: Sequence[str] | None,
 ) -> int:
     """``python -m sb3_nfhiql.tune.COMMAND FLAGS``: one subcommand on its own, parsed and run as ``sb3-nfhiql``
     would.

@@ -26,7 +26,8 @@ import sys
 import threading
 import time
 import warnings
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from sb3_nfhiql.evaluation import GoalEvalCallback
 from sb3_nfhiql.tune.engines import is_journal_path, journal_storage, require
@@ -69,7 +70,7 @@ def _check(name: str, value: Any, ok: bool, expected: str) -> None:
         raise ValueError(f"{name}: expected {expected}, found {value!r}")
 
 
-def load_training_dataset(source: str, dataset_kwargs: dict[str, Any], fraction: Optional[float], seed: int,
+def load_training_dataset(source: str, dataset_kwargs: dict[str, Any], fraction: float | None, seed: int,
                           verbose: int) -> Any:
     """The dataset ``sb3-nfhiql train`` loads for an entry: a built-in name is generated on first use.
 
@@ -89,7 +90,7 @@ def load_training_dataset(source: str, dataset_kwargs: dict[str, Any], fraction:
     return load_dataset(source, fraction=fraction, seed=seed, **dataset_kwargs)
 
 
-def _storage(storage: Optional[str], study_dir: pathlib.Path) -> tuple[Any, str]:
+def _storage(storage: str | None, study_dir: pathlib.Path) -> tuple[Any, str]:
     optuna = require("optuna")
     if storage is None:
         path = study_dir / "journal.log"
@@ -132,7 +133,7 @@ def _retry_dead_trials(study: Any, worker: str) -> int:
     return retried
 
 
-def _env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Optional[int]]:
+def _env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, int | None]:
     import numpy as np
 
     from sb3_nfhiql.envs import make_goal_env
@@ -166,30 +167,30 @@ def _make_pruner(name: str, n_timesteps: int) -> Any:
 def optimize(
     algo: str,
     env_id: str,
-    dataset: Optional[str] = None,
+    dataset: str | None = None,
     n_trials: int = 20,
-    n_timesteps: Optional[int] = None,
-    eval_freq: Optional[int] = None,
-    eval_episodes: Optional[int] = None,
-    storage: Optional[str] = None,
-    study_name: Optional[str] = None,
+    n_timesteps: int | None = None,
+    eval_freq: int | None = None,
+    eval_episodes: int | None = None,
+    storage: str | None = None,
+    study_name: str | None = None,
     sampler: str = "tpe",
     pruner: str = "median",
     n_jobs: int = 1,
     log_folder: str = "logs",
-    conf_file: Optional[str] = None,
-    preset: Optional[str] = None,
+    conf_file: str | None = None,
+    preset: str | None = None,
     seed: int = 0,
-    threads: Optional[int] = None,
+    threads: int | None = None,
     *,
-    max_total_trials: Optional[int] = None,
-    dataset_fraction: Optional[float] = None,
-    overrides: Optional[dict[str, Any]] = None,
+    max_total_trials: int | None = None,
+    dataset_fraction: float | None = None,
+    overrides: dict[str, Any] | None = None,
     device: str = "auto",
-    n_eval_envs: Optional[int] = None,
-    eval_env_kwargs: Optional[dict[str, Any]] = None,
+    n_eval_envs: int | None = None,
+    eval_env_kwargs: dict[str, Any] | None = None,
     verbose: int = 1,
-    space: Optional[str] = None,
+    space: str | None = None,
 ) -> Any:
     """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``.
 
@@ -345,7 +346,7 @@ def optimize(
               f"{params}" + (f" | {str(error).splitlines()[0][:200]}" if error else ""), flush=True)
 
     callbacks: list[Any] = [progress]
-    run_trials: Optional[int] = n_trials
+    run_trials: int | None = n_trials
     if max_total_trials is not None:
         from optuna.study import MaxTrialsCallback
         from optuna.trial import TrialState
@@ -440,7 +441,7 @@ def run(args: argparse.Namespace) -> Any:
     )
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sb3_nfhiql.tune.optimize FLAGS``: the subcommand on its own.
 
     :param argv: the flags (default ``sys.argv[1:]``)

@@ -11,7 +11,7 @@ import csv
 import json
 import pathlib
 import warnings
-from typing import Any, Optional
+from typing import Any
 
 import yaml
 
@@ -76,7 +76,7 @@ def write_trials(study: Any, folder: pathlib.Path) -> tuple[pathlib.Path, pathli
     return csv_path, md_path
 
 
-def best_trial(study: Any) -> Optional[Any]:
+def best_trial(study: Any) -> Any | None:
     """The completed trial of highest success, or None before any trial completed.
 
     :param study: an ``optuna.Study``
@@ -87,7 +87,7 @@ def best_trial(study: Any) -> Optional[Any]:
     return max(done, key=lambda t: (t.value, -t.number), default=None)
 
 
-def write_best(study: Any, folder: pathlib.Path) -> Optional[pathlib.Path]:
+def write_best(study: Any, folder: pathlib.Path) -> pathlib.Path | None:
     """``best.yml``: the best trial as a zoo_configs entry ``ENV@tuned`` (None when no trial completed).
 
     :param study: an ``optuna.Study`` made by :func:`sb3_nfhiql.tune.optimize.optimize`

@@ -22,7 +22,7 @@ import functools
 import pathlib
 import sys
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable  # noqa: UP035 - Space below stays a typing.Callable
 
 import yaml
 
@@ -57,12 +57,12 @@ class Ranges:
     subgoal_steps: tuple[int, int, int] = (5, 50, 5)
     couplings: tuple[int, int, int] = (2, 8, 2)
     flow_widths: tuple[int, ...] = (128, 256, 512)
-    flow_depths: Optional[tuple[int, ...]] = None
+    flow_depths: tuple[int, ...] | None = None
     noise_std: float = 0.2
-    low_noise_std: Optional[float] = 0.2
-    value_widths: Optional[tuple[int, ...]] = None
+    low_noise_std: float | None = 0.2
+    value_widths: tuple[int, ...] | None = None
     value_depths: tuple[int, ...] = (2, 3)
-    actor_widths: Optional[tuple[int, ...]] = None
+    actor_widths: tuple[int, ...] | None = None
     actor_depths: tuple[int, ...] = (2, 3)
 
 
@@ -91,14 +91,14 @@ def _temperature(trial: optuna.Trial, name: str, r: Ranges) -> dict[str, Any]:
     return {name: trial.suggest_float(name, *r.temperature, log=True)}
 
 
-def _layers(trial: optuna.Trial, prefix: str, widths: tuple[int, ...], depths: Optional[tuple[int, ...]],
+def _layers(trial: optuna.Trial, prefix: str, widths: tuple[int, ...], depths: tuple[int, ...] | None,
             default_depth: int = 2) -> tuple[int, ...]:
     width = trial.suggest_categorical(f"{prefix}width", list(widths))
     depth = trial.suggest_categorical(f"{prefix}depth", list(depths)) if depths else default_depth
     return (width,) * depth
 
 
-def _flow_head(trial: optuna.Trial, prefix: str, r: Ranges, noise_std: Optional[float]) -> dict[str, Any]:
+def _flow_head(trial: optuna.Trial, prefix: str, r: Ranges, noise_std: float | None) -> dict[str, Any]:
     head = {
         "n_couplings": trial.suggest_int(f"{prefix}n_couplings", *r.couplings[:2], step=r.couplings[2]),
         "hidden": _layers(trial, prefix, r.flow_widths, r.flow_depths),
@@ -296,7 +296,7 @@ def _zoo_entry_policy_kwargs() -> dict[str, Any]:
 
     argv = sys.argv[1:]
 
-    def flag(*names: str) -> Optional[str]:
+    def flag(*names: str) -> str | None:
         for i, arg in enumerate(argv[:-1]):
             if arg in names:
                 return argv[i + 1]
@@ -320,7 +320,7 @@ class ZooSampler:
     :param base_policy_kwargs: the entry's ``policy_kwargs`` (None: read from the zoo's ``-conf`` / ``--env``)
     """
 
-    def __init__(self, algo: str, base_policy_kwargs: Optional[Mapping[str, Any]] = None) -> None:
+    def __init__(self, algo: str, base_policy_kwargs: Mapping[str, Any] | None = None) -> None:
         self.algo = algo
         self.space = get_space(algo)
         self.base_policy_kwargs = base_policy_kwargs
@@ -332,7 +332,7 @@ class ZooSampler:
         return sampled
 
     def __call__(self, trial: optuna.Trial, n_actions: int = 0, n_envs: int = 1,
-                 additional_args: Optional[dict] = None) -> dict[str, Any]:
+                 additional_args: dict | None = None) -> dict[str, Any]:
         return self._merged(self.space(trial))
 
     def convert(self, params: dict[str, Any]) -> dict[str, Any]:
@@ -345,7 +345,7 @@ class ZooSampler:
         return self._merged(self.space(optuna.trial.FixedTrial(params)))
 
 
-def register_zoo_samplers(base_policy_kwargs: Optional[Mapping[str, Any]] = None) -> None:
+def register_zoo_samplers(base_policy_kwargs: Mapping[str, Any] | None = None) -> None:
     """Put the spaces into ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` (and ``HYPERPARAMS_CONVERTER``, which
     ``--trial-id`` uses) so that ``python -m sb3_nfhiql.zoo train -optimize`` works. The zoo's objective is its
     ``TrialEvalCallback``: the mean episode return of ``--eval-episodes`` episodes, which is the success rate on
@@ -364,6 +364,7 @@ def register_zoo_samplers(base_policy_kwargs: Optional[Mapping[str, Any]] = None
 
 
 __all__ = [
-    "CPU", "REFERENCE", "Ranges", "SAMPLERS", "SPACES", "Space", "ZooSampler", "get_space", "merge_hyperparams", "register_zoo_samplers", "sample_gcbc",
-    "sample_gciql", "sample_hiql", "sample_nfgciql", "sample_nfhiql", "to_source", "tuned_entry",
+    "CPU", "REFERENCE", "Ranges", "SAMPLERS", "SPACES", "Space", "ZooSampler", "get_space", "merge_hyperparams",
+    "register_zoo_samplers", "sample_gcbc", "sample_gciql", "sample_hiql", "sample_nfgciql", "sample_nfhiql",
+    "to_source", "tuned_entry",
 ]

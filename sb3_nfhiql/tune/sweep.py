@@ -29,7 +29,7 @@ import sys
 import time
 import traceback
 from collections.abc import Sequence
-from typing import Any, Optional
+from typing import Any
 
 from sb3_nfhiql.tune.engines import require
 
@@ -89,7 +89,7 @@ def _results(run_dir: pathlib.Path) -> dict[str, Any]:
     return out
 
 
-def stopped_run(spec: dict[str, Any]) -> Optional[pathlib.Path]:
+def stopped_run(spec: dict[str, Any]) -> pathlib.Path | None:
     """The folder of an earlier attempt at this run that stopped after a checkpoint and before its final model:
     a run folder of the same algorithm and env whose saved ``train`` arguments are this run's.
 
@@ -129,7 +129,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     row = {**_failed_row(spec), "error": None, "host": socket.gethostname()}
     log = pathlib.Path(spec["log"])
     log.parent.mkdir(parents=True, exist_ok=True)
-    run_dir: Optional[pathlib.Path] = None
+    run_dir: pathlib.Path | None = None
     try:
         # Line-buffered, so that `tail -f` on a run's log follows it (an NF-HIQL run fills a block in ~30 min).
         with open(log, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
@@ -156,7 +156,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---- the grid ----------------------------------------------------------------------------------------------
-def _conf_for(conf_file: Optional[str], algo: str) -> pathlib.Path:
+def _conf_for(conf_file: str | None, algo: str) -> pathlib.Path:
     from sb3_nfhiql.hyperparams import default_config_path
 
     if conf_file is None:
@@ -172,10 +172,10 @@ def _check(name: str, value: Any, ok: bool, expected: str) -> None:
 
 def plan_runs(
     algos: Sequence[str], envs: Sequence[str], fractions: Sequence[float], seeds: Sequence[int], *,
-    preset: str, n_timesteps: Optional[int], eval_freq: Optional[int], eval_episodes: Optional[int],
-    dataset: Optional[str], dataset_episodes: Optional[int], data_dir: Optional[str], conf_file: Optional[str],
-    log_folder: pathlib.Path, threads: int, device: str, params: Optional[Sequence[str]],
-    save_freq: Optional[int] = None,
+    preset: str, n_timesteps: int | None, eval_freq: int | None, eval_episodes: int | None,
+    dataset: str | None, dataset_episodes: int | None, data_dir: str | None, conf_file: str | None,
+    log_folder: pathlib.Path, threads: int, device: str, params: Sequence[str] | None,
+    save_freq: int | None = None,
 ) -> tuple[list[dict[str, Any]], set[str]]:
     """Every run's spec, and the built-in dataset names they use, after checking every flag and YAML entry.
 
@@ -266,23 +266,23 @@ def sweep(
     fractions: Sequence[float] = (1.0,),
     seeds: Sequence[int] = (0,),
     preset: str = "cpu",
-    n_timesteps: Optional[int] = None,
-    eval_freq: Optional[int] = None,
-    eval_episodes: Optional[int] = None,
-    dataset: Optional[str] = None,
-    address: Optional[str] = None,
+    n_timesteps: int | None = None,
+    eval_freq: int | None = None,
+    eval_episodes: int | None = None,
+    dataset: str | None = None,
+    address: str | None = None,
     cpus_per_run: float = 1,
     gpus_per_run: float = 0,
     log_folder: str = "logs",
-    conf_file: Optional[str] = None,
+    conf_file: str | None = None,
     *,
-    dataset_episodes: Optional[int] = None,
-    data_dir: Optional[str] = None,
-    device: Optional[str] = None,
-    num_cpus: Optional[int] = None,
-    params: Optional[Sequence[str]] = None,
+    dataset_episodes: int | None = None,
+    data_dir: str | None = None,
+    device: str | None = None,
+    num_cpus: int | None = None,
+    params: Sequence[str] | None = None,
     verbose: int = 1,
-    save_freq: Optional[int] = None,
+    save_freq: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run every (algo, env, fraction, seed) not yet finished in ``log_folder`` as a Ray task; the rows of the grid.
 
@@ -348,8 +348,8 @@ def sweep(
     return [done[run_key(s)] for s in specs if run_key(s) in done]
 
 
-def _run_on_ray(ray: Any, pending: list[dict[str, Any]], root: pathlib.Path, address: Optional[str],
-                cpus_per_run: float, gpus_per_run: float, num_cpus: Optional[int], verbose: int) -> None:
+def _run_on_ray(ray: Any, pending: list[dict[str, Any]], root: pathlib.Path, address: str | None,
+                cpus_per_run: float, gpus_per_run: float, num_cpus: int | None, verbose: int) -> None:
     started_ray = not ray.is_initialized()
     if started_ray:
         if address is None:
@@ -452,7 +452,7 @@ def run(args: argparse.Namespace) -> list[dict[str, Any]]:
     )
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sb3_nfhiql.tune.sweep FLAGS``: the subcommand on its own.
 
     :param argv: the flags (default ``sys.argv[1:]``)
