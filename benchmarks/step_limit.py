@@ -110,8 +110,8 @@ def median_ms(fn: Callable[[], Any], steps: int) -> float:
 def measure(
     entry: str, algos: list[str], threads: list[int], precisions: list[str], rounds: int, steps: int,
     compile_losses: str, warmup: int = 10,
-) -> list[dict[str, Any]]:
-    """One row per (algo, threads, precision): see the module docstring."""
+) -> tuple[list[dict[str, Any]], dict[tuple[str, str], Any]]:
+    """One row per (algo, threads, precision), see the module docstring; and the models, by (algo, precision)."""
     configs = [(a, t, p) for a in algos for t in threads for p in precisions]
     models: dict[tuple[str, str], Any] = {}
     gflop: dict[str, float] = {}
@@ -154,7 +154,37 @@ def measure(
         base = [r for r in rows if (r["algo"], r["threads"], r["precision"]) == (row["algo"], row["threads"], "fp32")]
         if row["precision"] != "fp32" and base:
             row["speedup_vs_fp32"] = base[0]["ms_per_step"] / row["ms_per_step"]
-    return rows
+    return rows, models
+
+
+# torch.profiler's operator names -> what a step's time is spent on (self time; the rest is "other").
+CATEGORIES = {
+    "matmuls": ("aten::addmm", "aten::mm", "aten::bmm", "aten::baddbmm"),
+    "GELU (fwd + bwd)": ("aten::gelu", "aten::gelu_backward"),
+    "LayerNorm (fwd + bwd)": ("aten::native_layer_norm", "aten::native_layer_norm_backward"),
+    "casts and copies": ("aten::copy_", "aten::_to_copy", "aten::clone", "aten::empty_strided"),
+    "Adam and target update": ("aten::_fused_adam_", "Optimizer.step#Adam.step", "Optimizer.zero_grad#Adam.zero_grad",
+                               "aten::lerp_", "aten::_foreach_lerp_"),
+}
+
+
+def profile_breakdown(model: Any, steps: int) -> dict[str, float]:
+    """ms per step by :data:`CATEGORIES` (operators' self time under ``torch.profiler``, which adds its own
+    overhead per operator), plus ``"other"`` and the operator count."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            model.train_step()
+    out = dict.fromkeys([*CATEGORIES, "other"], 0.0)
+    calls = 0
+    for event in prof.key_averages():
+        if event.key.startswith("aten::"):
+            calls += event.count
+        name = next((c for c, ops in CATEGORIES.items() if event.key in ops), "other")
+        out[name] += event.self_cpu_time_total / 1000 / steps
+    out["aten calls"] = calls / steps
+    return out
 
 
 def table(rows: list[dict[str, Any]]) -> None:
@@ -182,13 +212,28 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--compile", default="entry", choices=["entry", "on", "off"],
                         help="compile_losses: the entry's, or forced on / off")
     parser.add_argument("--out", default=None, help="write the rows as JSON here")
+    parser.add_argument("--profile", type=int, default=0, metavar="N",
+                        help="then profile N steps of each algo x precision at the first thread count: ms per step "
+                        "by kind of operator (matmuls, GELU, LayerNorm, casts, Adam, other)")
     args = parser.parse_args(argv)
     if "bf16" in args.precisions and bf16_unsupported(th.device("cpu")):
         parser.error(f"--precisions bf16: {bf16_unsupported(th.device('cpu'))}")
     warnings.filterwarnings("ignore", category=UserWarning)  # the synthetic dataset's degenerate-data warnings
-    rows = measure(args.entry, args.algos, args.threads, args.precisions, args.rounds, args.steps, args.compile)
+    rows, models = measure(args.entry, args.algos, args.threads, args.precisions, args.rounds, args.steps,
+                           args.compile)
     print(f"{args.entry}, torch {th.__version__}, {platform.processor() or platform.machine()}")
     table(rows)
+    if args.profile:
+        th.set_num_threads(args.threads[0])
+        breakdown = {f"{a} {p}": profile_breakdown(m, args.profile) for (a, p), m in models.items()}
+        for row in rows:
+            first = row["threads"] == args.threads[0]
+            row["profile"] = breakdown[f"{row['algo']} {row['precision']}"] if first else None
+        kinds = [*CATEGORIES, "other"]
+        print(f"\nWhere a step goes ({args.threads[0]} thread(s), torch.profiler self time, ms per step):")
+        print_table(["config", *kinds, "total", "aten calls"],
+                    [[k, *(f"{b[c]:.1f}" for c in kinds), f"{sum(b[c] for c in kinds):.1f}", f"{b['aten calls']:.0f}"]
+                     for k, b in breakdown.items()])
     if args.out:
         out = pathlib.Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

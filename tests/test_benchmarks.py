@@ -222,12 +222,15 @@ def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
 
     out = tmp_path / "rows.json"
     step_limit.main(["--entry", "pointmaze-medium-navigate-v0@cpu", "--algos", "hiql", "--threads", "1",
-                     "--precisions", "fp32", "--rounds", "2", "--steps", "1", "--compile", "off", "--out", str(out)])
+                     "--precisions", "fp32", "--rounds", "2", "--steps", "1", "--compile", "off", "--out", str(out),
+                     "--profile", "2"])
     (row,) = json.loads(out.read_text())["rows"]
     assert row["gflop_per_step"] == pytest.approx(0.2907, abs=1e-3)  # batch 256, 3x256 value, goal_rep and actors
     assert row["limit_ms"] == pytest.approx(1000 * row["gflop_per_step"] / row["gemm_gflops_fp32"])
     assert row["x_limit_min"] <= row["x_limit"] <= row["x_limit_max"] and not row["compiled"]
-    assert "| hiql | 1 | fp32 | no | 0.29 |" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "| hiql | 1 | fp32 | no | 0.29 |" in printed and "Where a step goes (1 thread(s)" in printed
+    assert row["profile"]["matmuls"] > 0 and row["profile"]["aten calls"] > 100
     monkeypatch.setattr(precision, "_cpu_flags", lambda: {})
     with pytest.raises(SystemExit):
         step_limit.main(["--precisions", "bf16"])
