@@ -8,6 +8,7 @@ CPU predict, PyTorch's, and an exported file run by the NumPy runtime)."""
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import warnings
 import zipfile
@@ -208,12 +209,30 @@ def test_bad_input_is_refused_with_a_clear_message(row: Row, ctx: Context) -> No
     check(row, ctx)
 
 
-def test_minari_metadata_without_spaces(ctx: Context) -> None:
-    """minari itself asserts with an empty message on such metadata: the reader says what is missing."""
+def test_minari_metadata_without_spaces_never_builds_its_env(ctx: Context, tmp_path, monkeypatch) -> None:
+    """Given metadata without spaces, minari builds the env its ``env_spec`` names (``gym.make`` imports and calls
+    any ``module:callable``): such a folder is read with h5py, and the callable never runs."""
     pytest.importorskip("minari")
-    with pytest.raises(DatasetError, match=r"metadata\.json: expected 'observation_space' and 'action_space' "
-                                           r"\(or 'env_spec'\), which minari needs .*found keys \['data_format'"):
-        load_dataset(ctx.minari)
+    marker = tmp_path / "ran"
+    (tmp_path / "hostile_env.py").write_text(
+        f"import pathlib\ndef make(**kwargs):\n    pathlib.Path({str(marker)!r}).write_text('code ran')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    folder = tmp_path / "hostile"
+    shutil.copytree(ctx.minari, folder)
+    metadata_path = folder / "data" / "metadata.json"
+    metadata = json.loads(metadata_path.read_text())
+    spec = {"id": "Hostile-v0", "entry_point": "hostile_env:make", "reward_threshold": None, "nondeterministic": False,
+            "max_episode_steps": None, "order_enforce": True, "disable_env_checker": True, "kwargs": {},
+            "additional_wrappers": [], "vector_entry_point": None}
+    metadata_path.write_text(json.dumps({**metadata, "env_spec": json.dumps(spec)}))
+    ds = load_dataset(folder)
+    assert not marker.exists()
+    assert ds.num_rows == read_minari(ctx.minari).num_rows
+    metadata_path.write_text(json.dumps({**metadata, "env_spec": json.dumps(spec), "data_format": "arrow"}))
+    with pytest.raises(DatasetError, match=r"metadata 'data_format': expected 'hdf5' \(read without minari\), found "
+                                           r"'arrow'; minari reads it only with 'observation_space' and 'action_space'"):
+        load_dataset(folder)
+    assert not marker.exists()
 
 
 def test_refusals_come_before_any_work(ctx: Context) -> None:

@@ -2,8 +2,10 @@
 folder, or a bare ``main_data.hdf5``; and the lookup of datasets already installed under Minari's local datasets path
 (never downloaded).
 
-With the ``minari`` package installed the directory is read through it, else with h5py alone (``hdf5`` data format
-only). A bare ``main_data.hdf5`` is always read with h5py: it is recognised by its ``episode_<n>`` groups, read in
+With the ``minari`` package installed, a directory whose ``metadata.json`` states both spaces is read through it;
+every other one is read with h5py alone (``hdf5`` data format only). Minari is never handed metadata without its
+spaces: it would then build the env named by ``env_spec``, and ``gym.make`` imports and calls whatever
+``module:callable`` the file names. A bare ``main_data.hdf5`` is always read with h5py: it is recognised by its ``episode_<n>`` groups, read in
 numeric order.
 
 A Minari episode with T actions and T + 1 observations becomes T + 1 rows; the last row gets a zero action (never a
@@ -130,25 +132,20 @@ def read_directory(
         import minari
     except ImportError:
         minari = None
-    if minari is not None:
-        spaces_known = isinstance(metadata, dict) and (
-            {"observation_space", "action_space"} <= set(metadata) or isinstance(metadata.get("env_spec"), str)
-        )
-        if not spaces_known:
-            # minari asserts on this with an empty message; the spaces (or the env to make them) are its minimum
-            found = f"keys {sorted(metadata)}" if isinstance(metadata, dict) else type(metadata).__name__
-            raise DatasetError(
-                f"{data_dir}: metadata.json: expected 'observation_space' and 'action_space' (or 'env_spec'), "
-                f"which minari needs to read a dataset, found {found}"
-            )
+    # minari builds the env from metadata['env_spec'] when the spaces are missing (gym.make imports and calls any
+    # `module:callable` the file names): only metadata that states both spaces ever reaches minari.
+    spaces_known = isinstance(metadata, dict) and {"observation_space", "action_space"} <= set(metadata)
+    if minari is not None and spaces_known:
         episodes = _read_with_minari(minari, data_dir)
     else:
         fmt = metadata.get("data_format", "hdf5") if isinstance(metadata, dict) else None
         if fmt != "hdf5":
-            raise DatasetError(
-                f"{data_dir}: metadata 'data_format': expected 'hdf5' (readable without minari), found {fmt!r}; "
-                "install minari to read it"
-            )
+            found = f"keys {sorted(metadata)}" if isinstance(metadata, dict) else type(metadata).__name__
+            why = ("install minari to read it" if minari is None else
+                   "minari reads it only with 'observation_space' and 'action_space' in metadata.json (from an "
+                   f"'env_spec' alone it would build the env, running code the file names), found {found}")
+            raise DatasetError(f"{data_dir}: metadata 'data_format': expected 'hdf5' (read without minari), found "
+                               f"{fmt!r}; {why}")
         episodes = _read_h5py(data_dir / "main_data.hdf5")
     return episodes_to_dataset(
         episodes,
