@@ -229,8 +229,9 @@ def test_minari_metadata_without_spaces_never_builds_its_env(ctx: Context, tmp_p
     assert not marker.exists()
     assert ds.num_rows == read_minari(ctx.minari).num_rows
     metadata_path.write_text(json.dumps({**metadata, "env_spec": json.dumps(spec), "data_format": "arrow"}))
-    with pytest.raises(DatasetError, match=r"metadata 'data_format': expected 'hdf5' \(read without minari\), found "
-                                           r"'arrow'; minari reads it only with 'observation_space' and 'action_space'"):
+    refusal = (r"metadata 'data_format': expected 'hdf5' \(read without minari\), found 'arrow'; minari reads it only "
+               r"with 'observation_space' and 'action_space'")
+    with pytest.raises(DatasetError, match=refusal):
         load_dataset(folder)
     assert not marker.exists()
 

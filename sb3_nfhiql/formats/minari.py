@@ -5,8 +5,8 @@ folder, or a bare ``main_data.hdf5``; and the lookup of datasets already install
 With the ``minari`` package installed, a directory whose ``metadata.json`` states both spaces is read through it;
 every other one is read with h5py alone (``hdf5`` data format only). Minari is never handed metadata without its
 spaces: it would then build the env named by ``env_spec``, and ``gym.make`` imports and calls whatever
-``module:callable`` the file names. A bare ``main_data.hdf5`` is always read with h5py: it is recognised by its ``episode_<n>`` groups, read in
-numeric order.
+``module:callable`` the file names. A bare ``main_data.hdf5`` is always read with h5py: it is recognised by its
+``episode_<n>`` groups, read in numeric order.
 
 A Minari episode with T actions and T + 1 observations becomes T + 1 rows; the last row gets a zero action (never a
 training target). ``observation`` is the state and ``achieved_goal`` the goal space; a Box observation space means
