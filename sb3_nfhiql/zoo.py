@@ -11,7 +11,10 @@ the dataset; YAML ``env_kwargs`` are forwarded to the evaluation env (the zoo dr
 becomes ``--eval-episodes`` and ``eval_freq`` ``--eval-freq``. Success is logged by the zoo's EvalCallback from
 ``info["is_success"]``, which the goal envs report.
 
-Our own checks (the YAML entry, ``--algo``, ``--env``) report a mistake in one line,
+Before ``enjoy``, the run's ``config.yml`` and ``args.yml`` are read with a safe loader and checked
+(:mod:`sb3_nfhiql.run_files`): rl-zoo3 reads them with an unsafe one and evals a string ``normalize``.
+
+Our own checks (the YAML entry, ``--algo``, ``--env``, the run files) report a mistake in one line,
 ``python -m sb3_nfhiql.zoo: error: ...``, with exit status 2; ``--debug`` (or ``SB3_NFHIQL_DEBUG=1``) shows the
 traceback instead.
 """  # noqa: E501 - the --help text (RawDescriptionHelpFormatter), printed as written
@@ -142,6 +145,26 @@ def check_algo_and_env(argv: list[str], command: str) -> None:
                          f"({hint})")
 
 
+def check_enjoy_run_files(argv: list[str]) -> None:
+    """Check the ``config.yml`` / ``args.yml`` of the run that rl-zoo3's ``enjoy`` is about to read
+    (:mod:`sb3_nfhiql.run_files`): it reads them with an unsafe YAML loader and evals a string ``normalize``.
+
+    :param argv: enjoy's arguments, as rl-zoo3 will parse them
+    """
+    from sb3_nfhiql.run_files import check_run_files, zoo_params_dir
+
+    # The flags (and defaults) of rl-zoo3's enjoy that choose the run folder.
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--algo", default="ppo")
+    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("-f", "--folder", default="rl-trained-agents")
+    parser.add_argument("--exp-id", type=int, default=0)
+    flags, _ = parser.parse_known_args(argv)
+    params_dir = zoo_params_dir(flags.folder, flags.algo, flags.env, flags.exp_id)
+    if params_dir is not None:  # else rl-zoo3 names the missing folder
+        check_run_files(params_dir)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sb3_nfhiql.zoo train|enjoy ...``; its exit status (2 after an input error, in one line on stderr,
     unless ``--debug`` or ``SB3_NFHIQL_DEBUG=1``).
@@ -176,6 +199,7 @@ def _run(command: str, rest: list[str]) -> int:
     else:
         from rl_zoo3.enjoy import enjoy
 
+        check_enjoy_run_files(rest)
         sys.argv = ["rl_zoo3.enjoy", *rest]
         enjoy()
     return 0

@@ -87,3 +87,42 @@ def test_zoo_enjoy_loads_a_run_of_our_cli(tmp_path, monkeypatch) -> None:
                 "low_actor_kwargs=dict(n_couplings=1, hidden=(8,)))"]) == 0
     assert main(["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "5", "--device",
                  "cpu", "--env-kwargs", "time_limit:5"]) == 0
+
+
+def test_zoo_enjoy_refuses_run_files_that_would_run_code(tmp_path, monkeypatch, capsys) -> None:
+    """rl-zoo3's enjoy reads config.yml / args.yml with yaml.UnsafeLoader and evals a string ``normalize``: the
+    wrapper reads them first and refuses, in one line, anything that would run; the payloads' marker never appears."""
+    from sb3_nfhiql.cli import main as cli
+
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
+    logs = tmp_path / "logs"
+    assert cli(["train", "--env", ENV, "-n", "4", "--dataset-episodes", "2", "--eval-freq", "0", "--no-final-eval",
+                "--no-progress", "-v", "0", "-f", str(logs), "-params", "batch_size:8",
+                "policy_kwargs:dict(value_hidden=(8,), high_actor_kwargs=dict(n_couplings=1, hidden=(8,)), "
+                "low_actor_kwargs=dict(n_couplings=1, hidden=(8,)))"]) == 0
+    params = logs / "nfhiql" / f"{ENV}_1" / ENV
+    good_config, good_args = (params / "config.yml").read_text(), (params / "args.yml").read_text()
+    marker = tmp_path / "marker"
+    write_marker = f"__import__('pathlib').Path({str(marker)!r}).write_text('code ran')"
+    hostile = [
+        ("config.yml", good_config + f'normalize: "{write_marker}"\n', "normalize: expected true, false or a mapping"),
+        ("config.yml", f"!!python/object/apply:os.system ['touch {marker}']\n", "expected plain YAML"),
+        ("args.yml", good_args + f"evil: !!python/object/apply:os.system ['touch {marker}']\n", "expected plain YAML"),
+        ("args.yml", good_args.replace("env_kwargs: null", "env_kwargs: [1, 2]"), "env_kwargs: expected a mapping"),
+        ("config.yml", None, "expected a regular file"),  # a link to /dev/zero: read until memory runs out
+    ]
+    enjoy = ["enjoy", "--algo", "nfhiql", "--env", ENV, "-f", str(logs), "--no-render", "-n", "2", "--device", "cpu"]
+    for name, text, message in hostile:
+        (params / name).unlink()
+        if text is None:
+            (params / name).symlink_to("/dev/zero")
+        else:
+            (params / name).write_text(text)
+        assert main(enjoy) == 2, name
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err and str(params / name) in err, err
+        assert not marker.exists()
+        (params / name).unlink()
+        (params / "config.yml").write_text(good_config)
+        (params / "args.yml").write_text(good_args)
+    assert main(enjoy) == 0  # the run as our train wrote it

@@ -1,0 +1,109 @@
+"""Checks of a run folder's ``config.yml`` and ``args.yml`` before rl-zoo3's ``enjoy`` reads them.
+
+rl-zoo3 reads both with ``yaml.UnsafeLoader`` (any ``!!python/object`` tag constructs and calls what it names) and
+``eval``s a string ``normalize``: a downloaded run folder would run its author's code. So ``python -m
+sb3_nfhiql.zoo enjoy`` reads the two files first, with a loader that knows only plain YAML and the two Python tags
+that rl-zoo3's own ``yaml.dump`` writes (``collections.OrderedDict`` and ``tuple``), and checks the keys enjoy acts
+on. A file that passes holds nothing the unsafe loader could run, so rl-zoo3 may then read it as it does.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import yaml
+
+#: a run file larger than this is no file either writer makes (a link to /dev/zero would be read forever)
+MAX_RUN_FILE_BYTES = 1 << 20
+
+
+class RunFileError(ValueError):
+    """A run folder's YAML file that ``enjoy`` must not read."""
+
+
+class _RunFileLoader(yaml.SafeLoader):
+    """Plain YAML plus rl-zoo3's ``OrderedDict`` (a list of key-value pairs) and ``tuple``, as plain values."""
+
+
+def _ordered_dict(loader: _RunFileLoader, node: yaml.Node) -> dict[str, Any]:
+    args = loader.construct_sequence(node, deep=True)  # [[[key, value], ...]]: OrderedDict's reduce arguments
+    pairs = args[0] if len(args) == 1 and isinstance(args[0], list) else None
+    if pairs is None or not all(isinstance(p, list) and len(p) == 2 and isinstance(p[0], str) for p in pairs):
+        raise yaml.constructor.ConstructorError(None, None, "an OrderedDict that is not a list of [key, value]",
+                                                node.start_mark)
+    return dict(pairs)
+
+
+_RunFileLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _ordered_dict)
+_RunFileLoader.add_constructor(
+    "tag:yaml.org,2002:python/tuple", lambda loader, node: tuple(loader.construct_sequence(node, deep=True))
+)
+
+
+def read_run_file(path: pathlib.Path) -> dict[str, Any] | None:
+    """The mapping in a run folder's YAML file, None when there is no such file; :class:`RunFileError` otherwise.
+
+    :param path: ``RUN/ENV/config.yml`` or ``RUN/ENV/args.yml``
+    """
+    if not path.exists() and not path.is_symlink():
+        return None
+    if path.is_symlink() or not path.is_file():
+        raise RunFileError(f"{path}: expected a regular file written by a training run, found a link or a special file")
+    size = path.stat().st_size
+    if size > MAX_RUN_FILE_BYTES:
+        raise RunFileError(f"{path}: expected a run file of at most {MAX_RUN_FILE_BYTES} bytes, found {size}")
+    try:
+        data = yaml.load(path.read_text(), Loader=_RunFileLoader)  # noqa: S506 - the loader above is safe
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RunFileError(
+            f"{path}: expected plain YAML (rl-zoo3's or sb3-nfhiql's run files), found: {problem}"
+        ) from exc
+    if not isinstance(data, dict):
+        raise RunFileError(f"{path}: expected a mapping of settings, found {type(data).__name__}")
+    return data
+
+
+def _check_env_kwargs(path: pathlib.Path, data: dict[str, Any]) -> None:
+    value = data.get("env_kwargs")
+    if value is not None and not isinstance(value, dict):
+        raise RunFileError(f"{path}: env_kwargs: expected a mapping or null, found {type(value).__name__}")
+
+
+def check_run_files(params_dir: pathlib.Path) -> None:
+    """Refuse a run's ``config.yml`` / ``args.yml`` that rl-zoo3's ``enjoy`` would run code from.
+
+    :param params_dir: ``LOG_FOLDER/ALGO/ENV_N/ENV``, the folder enjoy reads them from
+    """
+    config = read_run_file(params_dir / "config.yml")
+    if config is not None:
+        normalize = config.get("normalize", False)
+        if not isinstance(normalize, (bool, dict)):
+            # rl-zoo3 evals a string normalize; these algorithms never normalise (offline data, goal envs)
+            raise RunFileError(f"{params_dir / 'config.yml'}: normalize: expected true, false or a mapping, found "
+                               f"{type(normalize).__name__} {normalize!r:.60}")
+        _check_env_kwargs(params_dir / "config.yml", config)
+    args = read_run_file(params_dir / "args.yml")
+    if args is not None:
+        _check_env_kwargs(params_dir / "args.yml", args)
+
+
+def zoo_params_dir(folder: str, algo: str, env: str, exp_id: int) -> pathlib.Path | None:
+    """The ``ENV`` folder of the run rl-zoo3's ``enjoy`` picks (its ``get_model_path``), None when there is none.
+
+    :param folder: ``-f``
+    :param algo: ``--algo``
+    :param env: ``--env``
+    :param exp_id: ``--exp-id`` (0: the latest run)
+    """
+    from rl_zoo3.utils import get_latest_run_id
+
+    root = pathlib.Path(folder) / algo
+    if exp_id == 0:
+        exp_id = get_latest_run_id(str(root), env)
+    run = root / f"{env}_{exp_id}" if exp_id > 0 else root
+    return run / env if run.is_dir() else None
+
+
+__all__ = ["MAX_RUN_FILE_BYTES", "RunFileError", "check_run_files", "read_run_file", "zoo_params_dir"]
