@@ -174,3 +174,100 @@ def test_npz_with_object_arrays_is_refused(tmp_path) -> None:
     np.savez(export, __spec__=np.frombuffer(b"{}", np.uint8), w=observations)
     with pytest.raises(ValueError):
         NumpyPolicy(export)
+
+
+def _first_ndarray(node):
+    """The first encoded array of a manifest (a Box's bounds), to forge."""
+    if isinstance(node, dict):
+        if "__ndarray__" in node:
+            return node
+        children = node.values()
+    elif isinstance(node, list):
+        children = node
+    else:
+        return None
+    for child in children:
+        found = _first_ndarray(child)
+        if found is not None:
+            return found
+    return None
+
+
+@pytest.mark.parametrize("dtype", ["(250000000,)f4", "O", "U10", 7])
+def test_manifest_dtype_must_be_a_numeric_scalar(saved, tmp_path, dtype) -> None:
+    """A subarray dtype makes each element a gigabyte (a 74 kB zip kept 3.2 GB): refused before any allocation."""
+    forged = tmp_path / "forged.zip"
+
+    def edit(manifest, data_bytes):
+        _first_ndarray(manifest["attributes"])["dtype"] = dtype
+        manifest["data_sha256"] = hashlib.sha256(data_bytes).hexdigest()
+
+    rewrite(saved, forged, manifest_edit=edit)
+    with pytest.raises(ValueError, match=r"expected a numeric scalar dtype such as '<f4', found"):
+        NFHIQL.load(forged)
+
+
+def test_manifest_array_shape_must_match_its_elements(saved, tmp_path) -> None:
+    forged = tmp_path / "forged.zip"
+
+    def edit(manifest, data_bytes):
+        _first_ndarray(manifest["attributes"])["shape"] = [10**9]
+        manifest["data_sha256"] = hashlib.sha256(data_bytes).hexdigest()
+
+    rewrite(saved, forged, manifest_edit=edit)
+    with pytest.raises(ValueError, match=r"expected an array shape of \d+ elements, found \[1000000000\]"):
+        NFHIQL.load(forged)
+
+
+def _recompress(src: pathlib.Path, dst: pathlib.Path, member: str, method: int) -> None:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            zout.writestr(item.filename, zin.read(item.filename),
+                          compress_type=method if item.filename == member else item.compress_type)
+
+
+@pytest.mark.parametrize("member", ["system_info.txt", "policy.pth"])
+def test_zip_member_of_another_compression_is_never_decompressed(saved, tmp_path, member) -> None:
+    """bzip2 members (CPython inflates one in a single call: 2.2 GB from 78 kB) are refused from the directory."""
+    forged = tmp_path / "bzip2.zip"
+    _recompress(saved, forged, member, zipfile.ZIP_BZIP2)
+    with pytest.raises(CheckpointError, match=rf"member '{member}': expected stored or deflated data, found "
+                                              "compression method 12"):
+        NFHIQL.load(forged)
+
+
+def test_archive_limits(saved, tmp_path, monkeypatch) -> None:
+    """The declared total has a bound a user can raise; a deflate ratio above deflate's own bound is a forgery."""
+    from sb3_nfhiql.common.archives import MAX_ARCHIVE_BYTES_ENV, check_zip_members
+
+    monkeypatch.setenv(MAX_ARCHIVE_BYTES_ENV, "1000")
+    with pytest.raises(CheckpointError, match=rf"expected at most 1000 uncompressed bytes \({MAX_ARCHIVE_BYTES_ENV} "
+                                              r"raises the bound\), found \d+ declared"):
+        NFHIQL.load(saved)
+    monkeypatch.setenv(MAX_ARCHIVE_BYTES_ENV, "lots")
+    with pytest.raises(ValueError, match=rf"{MAX_ARCHIVE_BYTES_ENV}: expected a number of bytes >= 1, found 'lots'"):
+        NFHIQL.load(saved)
+    monkeypatch.delenv(MAX_ARCHIVE_BYTES_ENV)
+    assert NFHIQL.load(saved).num_timesteps == 3
+
+    class Forged:
+        def infolist(self):
+            info = zipfile.ZipInfo("data")
+            info.compress_type, info.compress_size, info.file_size = zipfile.ZIP_DEFLATED, 78_000, 2_200_000_000
+            return [info]
+
+    with pytest.raises(ValueError, match=r"member 'data': expected at most 1100x deflate expansion, found "
+                                         r"2200000000 bytes declared from 78000"):
+        check_zip_members(Forged(), "bomb.zip")
+
+
+def test_npz_member_of_another_compression_is_refused(tmp_path) -> None:
+    from sb3_nfhiql.common.dataset import DatasetError
+    from sb3_nfhiql.formats import save_npz
+
+    plain, forged = tmp_path / "plain.npz", tmp_path / "bzip2.npz"
+    save_npz(point_dataset(num_episodes=2), plain)
+    _recompress(plain, forged, "observations.npy", zipfile.ZIP_BZIP2)
+    with pytest.raises(DatasetError, match=r"member 'observations.npy': expected stored or deflated data"):
+        load_dataset(forged)
+    assert load_dataset(plain).num_rows > 0

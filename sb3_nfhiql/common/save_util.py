@@ -120,6 +120,18 @@ def encode(value: Any, policy_aliases: dict[str, type]) -> Any:
 
 
 # ---- decoding ----------------------------------------------------------------------------------------------
+def _scalar_dtype(value: Any, where: str) -> np.dtype:
+    """A plain numeric scalar dtype (what :func:`encode` writes); a subarray dtype such as ``"(250000000,)f4"``
+    would make one element a gigabyte."""
+    try:
+        dtype = np.dtype(value) if isinstance(value, str) else None
+    except TypeError:
+        dtype = None
+    if dtype is None or dtype.kind not in "biuf" or dtype.shape != () or dtype.fields is not None:
+        raise ManifestError(f"{where}: expected a numeric scalar dtype such as '<f4', found {value!r}")
+    return dtype
+
+
 def decode(data: Any, policy_aliases: dict[str, type], where: str) -> Any:
     """The value :func:`encode` wrote; a :class:`ManifestError` naming ``where`` for anything not allowed.
 
@@ -147,10 +159,14 @@ def decode(data: Any, policy_aliases: dict[str, type], where: str) -> Any:
         return slice(*data[tag])
     if tag == "__ndarray__":
         flat = [float(v["__float__"]) if isinstance(v, dict) else v for v in data[tag]]
-        return np.asarray(flat, dtype=np.dtype(data["dtype"])).reshape(data["shape"])
+        shape = data.get("shape")
+        if not (isinstance(shape, list) and all(isinstance(n, int) and n >= 0 for n in shape)
+                and math.prod(shape) == len(flat)):
+            raise ManifestError(f"{where}: expected an array shape of {len(flat)} elements, found {shape!r}")
+        return np.asarray(flat, dtype=_scalar_dtype(data.get("dtype"), where)).reshape(shape)
     if tag == "__space__":
         if data[tag] == "Box":
-            return spaces.Box(dec(data["low"]), dec(data["high"]), dtype=np.dtype(data["dtype"]))
+            return spaces.Box(dec(data["low"]), dec(data["high"]), dtype=_scalar_dtype(data.get("dtype"), where))
         if data[tag] == "Dict":
             return spaces.Dict({k: dec(s, f"{where}.{k}") for k, s in data["spaces"].items()})
     if tag == "__schedule__":

@@ -17,6 +17,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import ProgressBarCallback
 
+from sb3_nfhiql.common.archives import check_zip_members
+
 # torch.set_float32_matmul_precision's levels. "medium" lets float32 matmuls run in bfloat16 inside (AMX or
 # AVX512-BF16 CPUs, CUDA), "high" in TF32 (CUDA): weights and activations stay float32, as with TF32 on a GPU.
 MATMUL_PRECISIONS = ("highest", "high", "medium")
@@ -101,6 +103,7 @@ def load_source(path: Any) -> tuple[str, io.BytesIO]:
     source = io.BytesIO(p.read_bytes())
     try:
         with zipfile.ZipFile(source) as zf:
+            check_zip_members(zf, f"path {str(p)!r}", CheckpointError)  # before testzip decompresses anything
             broken = zf.testzip()
             names = set(zf.namelist())
     except zipfile.BadZipFile as e:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_nfhiql.common.archives import check_zip_members
 from sb3_nfhiql.common.dataset import (
     READER_KWARGS,
     DatasetError,
@@ -68,6 +69,9 @@ def read_file(
     if not path.is_file():
         raise FileNotFoundError(f"dataset file {where!r} does not exist")
     try:
+        if zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as zf:
+                check_zip_members(zf, where, DatasetError)
         data = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise DatasetError(f"{where}: expected a readable .npz archive (np.savez_compressed), found: {exc}") from exc
