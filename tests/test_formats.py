@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import json
+import re
 import sys
 import types
 from pathlib import Path
@@ -235,3 +236,63 @@ def test_formats_import_only_common():
             for name in names:
                 if name == "sb3_nfhiql" or name.startswith("sb3_nfhiql."):
                     assert name.startswith(allowed), f"{file.name} imports {name}"
+
+
+def _d4rl_with(path: Path, dataset: GoalDataset, observations) -> Path:
+    """A D4RL file whose ``observations`` is what ``observations(file)`` makes of it (a hostile node)."""
+    with h5py.File(path, "w") as f:
+        observations(f)
+        f["actions"], f["terminals"] = dataset.actions, dataset.terminals
+    return path
+
+
+def test_hdf5_that_points_elsewhere_or_declares_unwritten_data_is_refused(dataset, tmp_path) -> None:
+    """External links, external storage and virtual datasets bring other files' data into the training set; a
+    dataset declared but never written asks for its whole size in fill values (2 kB file, 15 GiB): each refused on
+    its metadata, before it is read."""
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["secret"] = dataset.observations
+    raw = tmp_path / "raw.bin"
+    raw.write_bytes(dataset.observations.tobytes())
+    rows, width = dataset.observations.shape
+    cases = {
+        "external link": (lambda f: f.__setitem__("observations", h5py.ExternalLink(str(other), "/secret")),
+                          "found an external link to"),
+        "external storage": (lambda f: f.create_dataset("observations", shape=(rows, width), dtype="f4",
+                                                        external=[(str(raw), 0, raw.stat().st_size)]),
+                             "found external storage"),
+        "virtual": (lambda f: f.create_virtual_dataset("observations", _virtual_layout(other, rows, width)),
+                    "found a virtual dataset"),
+        "declared, never written": (lambda f: f.create_dataset("observations", shape=(10**9, 4), dtype="f4"),
+                                    "found 0 written (a dataset declared but never written)"),
+        "too large": (lambda f: f.create_dataset("observations", shape=(10**10, 4), dtype="f4"),
+                      "bytes (SB3_NFHIQL_MAX_ARCHIVE_BYTES raises the bound), found 160000000000 declared"),
+        "strings": (lambda f: f.create_dataset("observations", data=np.array(["a"] * rows, dtype=object),
+                                               dtype=h5py.string_dtype()), "expected a numeric array"),
+    }
+    for name, (make, message) in cases.items():
+        path = _d4rl_with(tmp_path / f"{name}.h5", dataset, make)
+        assert path.stat().st_size < 100_000, name
+        with pytest.raises(DatasetError, match=rf"dataset field 'observations': .*{re.escape(message)}"):
+            load_dataset(path)
+    assert load_dataset(write_d4rl(dataset, tmp_path / "plain.h5")).num_rows == dataset.num_rows
+
+
+def _virtual_layout(source: Path, rows: int, width: int):
+    layout = h5py.VirtualLayout(shape=(rows, width), dtype="f4")
+    layout[:] = h5py.VirtualSource(str(source), "secret", shape=(rows, width))
+    return layout
+
+
+def test_minari_episode_linking_to_another_file_is_refused(dataset, tmp_path, no_minari) -> None:
+    directory = write_minari_dir(dataset, tmp_path / "ds")
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["obs"] = dataset.observations[:3]
+    with h5py.File(directory / "data" / "main_data.hdf5", "a") as f:
+        del f["episode_0/observations"]
+        f["episode_0/observations"] = h5py.ExternalLink(str(other), "/obs")
+    with pytest.raises(DatasetError, match=r"episode 0: dataset field 'observations': expected data of this file, "
+                                           r"found an external link"):
+        load_dataset(directory)

@@ -31,6 +31,7 @@ from sb3_nfhiql.common.dataset import (
     require_keys,
     split_file,
 )
+from sb3_nfhiql.formats.hdf5_arrays import read_array
 
 NAME = "D4RL-style HDF5"
 KWARGS = READER_KWARGS
@@ -135,12 +136,7 @@ def read_file(
 
 
 def _read_h5_dataset(group: Any, key: str, where: str) -> np.ndarray:
-    import h5py
-
-    node = group[key]
-    if not isinstance(node, h5py.Dataset):
-        raise DatasetError(f"{where}: dataset field {key!r}: expected an array, found an HDF5 {type(node).__name__}")
-    return np.asarray(node[()])
+    return read_array(group, key, where)
 
 
 def _or_flags(a: np.ndarray, b: np.ndarray, where: str) -> np.ndarray:

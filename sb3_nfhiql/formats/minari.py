@@ -28,8 +28,6 @@ import re
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from sb3_nfhiql.common.dataset import (
     READER_KWARGS,
     DatasetError,
@@ -38,6 +36,7 @@ from sb3_nfhiql.common.dataset import (
     episodes_to_dataset,
     require_keys,
 )
+from sb3_nfhiql.formats.hdf5_arrays import read_array
 
 NAME = "Minari"
 KWARGS = (*READER_KWARGS, "join_contiguous_episodes")
@@ -202,10 +201,11 @@ def _read_h5py(path: Path) -> list[tuple[str, Any, Any]]:
     """Per-episode observations and actions of a Minari ``main_data.hdf5``, read with h5py only."""
     import h5py
 
-    def read_node(node: Any, where: str) -> Any:
-        if isinstance(node, h5py.Group):
-            return {key: read_node(node[key], f"{where}/{key}") for key in node.keys()}
-        return np.asarray(node[()])
+    def read_node(parent: Any, key: str, where: str) -> Any:
+        if isinstance(parent.get(key, getlink=True), h5py.HardLink) and isinstance(parent[key], h5py.Group):
+            group = parent[key]
+            return {k: read_node(group, k, f"{where}/{key}") for k in group.keys()}
+        return read_array(parent, key, where)
 
     episodes = []
     with h5py.File(path, "r") as file:
@@ -215,5 +215,5 @@ def _read_h5py(path: Path) -> list[tuple[str, Any, Any]]:
             group = file[key]
             where = f"{path}: episode {index}"
             require_keys(where, list(group.keys()), ("observations", "actions"))
-            episodes.append((where, read_node(group["observations"], where), read_node(group["actions"], where)))
+            episodes.append((where, read_node(group, "observations", where), read_node(group, "actions", where)))
     return episodes
