@@ -15,8 +15,6 @@ import pathlib
 import sys
 from typing import Any
 
-import yaml
-
 from sb3_nfhiql.common.save_util import ALLOWED_CLASSES
 
 # Keys a YAML entry may hold besides the algorithm's constructor arguments.
@@ -237,10 +235,9 @@ def read_hyperparams(
     path = pathlib.Path(path)
     if not path.exists():
         raise FileNotFoundError(f"-conf: expected an existing YAML file, found no file at {str(path)!r}")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise HyperparamsError(f"{path}: expected valid YAML, found a parse error: {e}") from e
+    from sb3_nfhiql.run_files import load_yaml
+
+    data = load_yaml(path, str(path), HyperparamsError) or {}
     if not isinstance(data, dict):
         raise HyperparamsError(f"{path}: expected a mapping of env ids to entries, found {type(data).__name__}")
     key = env_id if preset in (None, "", "reference") else f"{env_id}@{preset}"

@@ -1,4 +1,5 @@
-"""Checks of a run folder's ``config.yml`` and ``args.yml`` before rl-zoo3's ``enjoy`` reads them.
+"""YAML files a user hands the package, read within bounds (:func:`load_yaml`), and the checks of a run folder's
+``config.yml`` and ``args.yml`` before rl-zoo3's ``enjoy`` reads them.
 
 rl-zoo3 reads both with ``yaml.UnsafeLoader`` (any ``!!python/object`` tag constructs and calls what it names) and
 ``eval``s a string ``normalize``: a downloaded run folder would run its author's code. So ``python -m
@@ -16,6 +17,10 @@ import yaml
 
 #: a run file larger than this is no file either writer makes (a link to /dev/zero would be read forever)
 MAX_RUN_FILE_BYTES = 1 << 20
+#: the bound of a zoo config (the shipped ones are ~20 kB)
+MAX_YAML_BYTES = 16 << 20
+#: values in a YAML file once its aliases are expanded
+MAX_YAML_NODES = 1_000_000
 
 
 class RunFileError(ValueError):
@@ -41,6 +46,60 @@ _RunFileLoader.add_constructor(
 )
 
 
+def expanded_nodes(data: Any, limit: int) -> int:
+    """How many values ``data`` holds once its YAML aliases are expanded (a shared list counts at every use, as a
+    traversal meets it), counted up to ``limit`` + 1 with each distinct container sized once."""
+    sizes: dict[int, int] = {}
+
+    def size(node: Any) -> int:
+        if not isinstance(node, (dict, list, tuple)):
+            return 1
+        if id(node) not in sizes:
+            children = [v for pair in node.items() for v in pair] if isinstance(node, dict) else list(node)
+            total = 1
+            for child in children:
+                total = min(total + size(child), limit + 1)
+            sizes[id(node)] = total
+        return sizes[id(node)]
+
+    return size(data)
+
+
+def load_yaml(path: pathlib.Path, where: str, error: type[Exception] = ValueError,
+              max_bytes: int = MAX_YAML_BYTES, loader: type = yaml.SafeLoader) -> Any:
+    """A YAML file a user hands the package (a zoo config, a run's files), read within bounds: a regular file of at
+    most ``max_bytes`` (not ``/dev/zero``), nesting Python can parse, and at most :data:`MAX_YAML_NODES` values
+    once aliases are expanded (an alias bomb of a few hundred bytes holds a billion).
+
+    :param path: the file
+    :param where: how messages name it (a flag, or the path)
+    :param error: the exception class to raise
+    :param max_bytes: the size bound
+    :param loader: the PyYAML loader (safe ones only)
+    """
+    if not path.is_file():
+        raise error(f"{where}: expected a regular YAML file, found {'a special file' if path.exists() else 'nothing'} "
+                    f"at {str(path)!r}")
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise error(f"{where}: expected a YAML file of at most {max_bytes} bytes, found {size}")
+    try:
+        data = yaml.load(path.read_text(), Loader=loader)  # noqa: S506 - a safe loader (SafeLoader or a subclass)
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise error(f"{where}: expected valid YAML, found a parse error: {problem}") from exc
+    except RecursionError as exc:
+        raise error(f"{where}: expected YAML nested at most a few hundred levels, found deeper nesting") from exc
+    try:
+        nodes = expanded_nodes(data, MAX_YAML_NODES)
+    except RecursionError as exc:
+        raise error(f"{where}: expected YAML nested at most a few hundred levels, found deeper nesting") from exc
+    if nodes > MAX_YAML_NODES:
+        raise error(f"{where}: expected at most {MAX_YAML_NODES} values with its aliases expanded, found more (an "
+                    "alias bomb?)")
+    return data
+
+
 def read_run_file(path: pathlib.Path) -> dict[str, Any] | None:
     """The mapping in a run folder's YAML file, None when there is no such file; :class:`RunFileError` otherwise.
 
@@ -50,16 +109,7 @@ def read_run_file(path: pathlib.Path) -> dict[str, Any] | None:
         return None
     if path.is_symlink() or not path.is_file():
         raise RunFileError(f"{path}: expected a regular file written by a training run, found a link or a special file")
-    size = path.stat().st_size
-    if size > MAX_RUN_FILE_BYTES:
-        raise RunFileError(f"{path}: expected a run file of at most {MAX_RUN_FILE_BYTES} bytes, found {size}")
-    try:
-        data = yaml.load(path.read_text(), Loader=_RunFileLoader)  # noqa: S506 - the loader above is safe
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RunFileError(
-            f"{path}: expected plain YAML (rl-zoo3's or sb3-nfhiql's run files), found: {problem}"
-        ) from exc
+    data = load_yaml(path, str(path), RunFileError, MAX_RUN_FILE_BYTES, _RunFileLoader)
     if not isinstance(data, dict):
         raise RunFileError(f"{path}: expected a mapping of settings, found {type(data).__name__}")
     return data
@@ -106,4 +156,7 @@ def zoo_params_dir(folder: str, algo: str, env: str, exp_id: int) -> pathlib.Pat
     return run / env if run.is_dir() else None
 
 
-__all__ = ["MAX_RUN_FILE_BYTES", "RunFileError", "check_run_files", "read_run_file", "zoo_params_dir"]
+__all__ = [
+    "MAX_RUN_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_NODES", "RunFileError", "check_run_files", "expanded_nodes",
+    "load_yaml", "read_run_file", "zoo_params_dir",
+]

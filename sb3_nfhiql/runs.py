@@ -12,8 +12,19 @@ from typing import Any
 
 import numpy as np
 
-
 # ---- run folders -------------------------------------------------------------------------------------------
+
+def _run_yaml(path: pathlib.Path) -> Any:
+    """A run folder's ``args.yml`` / ``config.yml``, read within :func:`sb3_nfhiql.run_files.load_yaml`'s bounds, as a
+    mapping (a file of another shape is named)."""
+    from sb3_nfhiql.run_files import MAX_RUN_FILE_BYTES, load_yaml
+
+    data = load_yaml(path, str(path), ValueError, MAX_RUN_FILE_BYTES)
+    if data is not None and not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping of settings, found {type(data).__name__}")
+    return data
+
+
 def _run_ids(root: pathlib.Path, env_id: str) -> list[int]:
     return sorted(
         int(p.name.rsplit("_", 1)[1])
@@ -76,9 +87,8 @@ def resume_point(flag: str, run_dir: pathlib.Path, algo: str, env_id: str) -> tu
     if not saved.is_file():
         found = sorted(p.parent.name for p in run_dir.glob("*/args.yml"))
         raise ValueError(f"{flag}: expected a run of env {env_id!r} ({env_id}/args.yml), found runs of {found}")
-    import yaml
 
-    saved_algo = (yaml.safe_load(saved.read_text()) or {}).get("algo")
+    saved_algo = (_run_yaml(saved) or {}).get("algo")
     if saved_algo != algo:
         raise ValueError(f"{flag}: expected a run of --algo {algo!r}, found a run of {saved_algo!r} in {run_dir}")
     point = latest_checkpoint(run_dir)
@@ -99,7 +109,6 @@ def with_resumed_flags(args: argparse.Namespace, argv: Sequence[str], parser: An
     """
     if getattr(args, "command", None) != "train" or args.resume_from is None:
         return args
-    import yaml
 
     # argparse fills in a default only where the namespace lacks the name: what keeps the mark was not given.
     unset = object()
@@ -114,7 +123,7 @@ def with_resumed_flags(args: argparse.Namespace, argv: Sequence[str], parser: An
     if not saved:
         return args  # resume_point names what is missing
     merged = dict(vars(args))
-    for key, value in (yaml.safe_load(saved[0].read_text()) or {}).items():
+    for key, value in (_run_yaml(saved[0]) or {}).items():
         if key in merged and key not in given and key not in ("command", "resume_from", "debug"):
             merged[key] = value
     return argparse.Namespace(**merged)
@@ -132,9 +141,8 @@ def check_resumed_config(flag: str, saved: pathlib.Path, config: dict[str, Any])
     :param saved: the run's ``config.yml``
     :param config: what this invocation would write there
     """
-    import yaml
 
-    before = yaml.safe_load(saved.read_text()) if saved.is_file() else {}
+    before = _run_yaml(saved) if saved.is_file() else {}
     changed = sorted(k for k in set(before) | set(config)
                      if k not in RESUMABLE_CHANGES and _plain(before.get(k)) != _plain(config.get(k)))
     if changed:

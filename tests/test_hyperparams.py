@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
+import re
 from typing import Any
 
 import pytest
@@ -277,3 +278,28 @@ def test_anchors_and_merge_keys_keep_the_key_check(tmp_path: pathlib.Path) -> No
     bad = _write(tmp_path, f"default:\n  n_timesteps: 5\n{ENV}: [1, 2]\n")
     with pytest.raises(ValueError, match=rf"\[{ENV!r}\]: expected a mapping, found list"):
         read_hyperparams(bad, ENV, cls)
+
+
+def test_yaml_bombs_are_refused_before_they_expand(tmp_path) -> None:
+    """A few hundred bytes of aliases hold a billion values once traversed; nesting past Python's recursion limit
+    and a link to /dev/zero (read forever) are refused the same way, each in one line naming the file."""
+    import os
+
+    from sb3_nfhiql import NFHIQL
+    from sb3_nfhiql.hyperparams import HyperparamsError, read_hyperparams
+
+    bomb = 'a: &a ["x", "x", "x", "x", "x", "x", "x", "x", "x", "x"]\n'
+    for prev, name in zip("abcdefgh", "bcdefghi"):
+        bomb += f"{name}: &{name} [{', '.join([f'*{prev}'] * 10)}]\n"
+    cases = {
+        "bomb.yml": (bomb, "expected at most 1000000 values with its aliases expanded, found more"),
+        "deep.yml": ("[" * 5000 + "]" * 5000, "expected YAML nested at most a few hundred levels"),
+        "bad.yml": ("a: [1, 2\n", "expected valid YAML, found a parse error"),
+    }
+    for name, (text, message) in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(HyperparamsError, match=re.escape(f"{tmp_path / name}: {message}")):
+            read_hyperparams(tmp_path / name, "pointmaze-medium-navigate-v0", NFHIQL)
+    os.symlink("/dev/zero", tmp_path / "zero.yml")
+    with pytest.raises(HyperparamsError, match="expected a regular YAML file, found a special file"):
+        read_hyperparams(tmp_path / "zero.yml", "pointmaze-medium-navigate-v0", NFHIQL)

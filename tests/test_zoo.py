@@ -104,10 +104,11 @@ def test_zoo_enjoy_refuses_run_files_that_would_run_code(tmp_path, monkeypatch, 
     good_config, good_args = (params / "config.yml").read_text(), (params / "args.yml").read_text()
     marker = tmp_path / "marker"
     write_marker = f"__import__('pathlib').Path({str(marker)!r}).write_text('code ran')"
+    unknown_tag = "could not determine a constructor for the tag"
     hostile = [
         ("config.yml", good_config + f'normalize: "{write_marker}"\n', "normalize: expected true, false or a mapping"),
-        ("config.yml", f"!!python/object/apply:os.system ['touch {marker}']\n", "expected plain YAML"),
-        ("args.yml", good_args + f"evil: !!python/object/apply:os.system ['touch {marker}']\n", "expected plain YAML"),
+        ("config.yml", f"!!python/object/apply:os.system ['touch {marker}']\n", unknown_tag),
+        ("args.yml", good_args + f"evil: !!python/object/apply:os.system ['touch {marker}']\n", unknown_tag),
         ("args.yml", good_args.replace("env_kwargs: null", "env_kwargs: [1, 2]"), "env_kwargs: expected a mapping"),
         ("config.yml", None, "expected a regular file"),  # a link to /dev/zero: read until memory runs out
     ]
