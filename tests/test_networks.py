@@ -9,13 +9,14 @@ import torch as th
 from torch import nn
 
 from sb3_nfhiql.common.heads import DiagGaussianHead
-from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, mlp, polyak_update, reference_init_
+from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, OutputLinear, mlp, polyak_update, reference_init_
 
 
 def test_mlp_puts_layer_norm_after_the_activation() -> None:
     net = mlp(3, (8, 8), 2, layer_norm=True)
     kinds = [type(m) for m in net]
-    assert kinds == [nn.Linear, nn.GELU, nn.LayerNorm, nn.Linear, nn.GELU, nn.LayerNorm, nn.Linear]
+    # the output layer computes in float32 under bfloat16 autocast (tests/test_precision.py)
+    assert kinds == [nn.Linear, nn.GELU, nn.LayerNorm, nn.Linear, nn.GELU, nn.LayerNorm, OutputLinear]
     assert [type(m) for m in mlp(3, (8,), None)] == [nn.Linear, nn.GELU]
 
 

@@ -71,9 +71,10 @@ def test_bf16_matmuls_in_bfloat16_and_densities_in_float32(small_point_dataset, 
     in_bf16 = {name for name, dtype in ops.seen if dtype == th.bfloat16}
     assert {"aten.addmm.default", "aten.gelu.default"} <= in_bf16
     assert in_bf16 <= {"aten.addmm.default", "aten.mm.default", "aten.gelu.default", "aten._to_copy.default",
-                       "aten.t.default", "aten.stack.default", "aten.view.default", "aten.split.Tensor"}, in_bf16
-    matmuls = {dtype for name, dtype in ops.seen if name in MATMULS}
-    assert matmuls == {th.bfloat16}  # these flows mix by reversal: no float32 LU product
+                       "aten.t.default", "aten.view.default", "aten.split.Tensor"}, in_bf16
+    matmuls = [dtype for name, dtype in ops.seen if name in MATMULS]
+    # Hidden layers in bfloat16; each network's output layer (OutputLinear, the ensemble's last) in float32.
+    assert matmuls.count(th.bfloat16) > matmuls.count(th.float32) > 0
     sums = {dtype for name, dtype in ops.seen if name.startswith(("aten.sum", "aten.mean"))}
     assert sums == {th.float32}
     assert loss.dtype == th.float32 and all(v.dtype == th.float32 for v in info.values())
@@ -159,3 +160,22 @@ def test_cli_precision_flag_against_params_is_one_line(tmp_path, monkeypatch, ca
     assert not (tmp_path / "logs").exists() and not (tmp_path / "data").exists()
     with pytest.raises(SystemExit):  # argparse's own choices check
         main(["train", "--precision", "fp16"])
+
+
+@needs_bf16
+def test_bf16_outputs_are_not_rounded_to_bfloat16(small_point_dataset) -> None:
+    """A value near -50 has a bfloat16 step of 0.25, coarser than the advantages the actors are weighted by: the
+    output layers run in float32, so the values (and the flows' log-scales) carry float32 resolution."""
+    model = small_model(small_point_dataset, precision="bf16").learn(20)  # the couplings' last layers start at 0
+    policy = model.policy
+    s = th.as_tensor(small_point_dataset.observations[:256])
+    g = th.as_tensor(small_point_dataset.observations[100:356])
+    with th.no_grad(), training_autocast("bf16", CPU):
+        v = policy.values(s, policy.goal_rep(s, g)) * 1000.0 - 50.0  # scaled so that rounding would show
+        raw = policy.values(s, policy.goal_rep(s, g))
+        context = policy.low_context(s, policy.goal_rep(s, g))
+        shift, log_scale = policy.low_actor.transforms[0].shift_and_log_scale(s[:, :1], context)
+    for x in (raw, shift, log_scale, v):
+        assert x.dtype == th.float32
+    for x in (raw, log_scale + 1.0):
+        assert (x != x.to(th.bfloat16).float()).any(), "values quantised to bfloat16"

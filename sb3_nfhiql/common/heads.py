@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from sb3_nfhiql.common.networks import describes, export_mlp, mlp, reference_init_
+from sb3_nfhiql.common.networks import OutputLinear, describes, export_mlp, mlp, reference_init_
 from sb3_nfhiql.common.precision import upcast
 from sb3_nfhiql.common.runtime import RUNTIME_STRATEGIES
 
@@ -266,8 +266,8 @@ class DiagGaussianHead(ConditionalHead):
         self.trunk = mlp(context_dim, hidden, None, activation, layer_norm)
         width = hidden[-1] if len(hidden) else context_dim
         # OGBench's GCActor: small output layers, so that the first actions are near 0.
-        self.mean_layer = reference_init_(nn.Linear(width, dim), scale=1e-2)
-        self.log_std_layer = reference_init_(nn.Linear(width, dim), scale=1e-2) if state_dependent_std else None
+        self.mean_layer = reference_init_(OutputLinear(width, dim), scale=1e-2)
+        self.log_std_layer = reference_init_(OutputLinear(width, dim), scale=1e-2) if state_dependent_std else None
         if state_dependent_std or fixed_std is not None:
             self.log_std = None
         else:

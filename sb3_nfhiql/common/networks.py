@@ -17,7 +17,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_nfhiql.common.precision import upcast
+from sb3_nfhiql.common.precision import float32_region, upcast
 
 
 def reference_bound(fan_in: int, fan_out: int, scale: float = 1.0) -> float:
@@ -33,6 +33,20 @@ def reference_init_(linear: nn.Linear, scale: float = 1.0) -> nn.Linear:
         linear.weight.uniform_(-bound, bound)
         linear.bias.zero_()
     return linear
+
+
+class OutputLinear(nn.Linear):
+    """A network's last layer, computed in float32 also under bfloat16 autocast (``precision="bf16"``).
+
+    A bfloat16 result keeps 8 significant bits: a value of -50 moves in steps of 0.25, coarser than the advantages
+    (differences of two values, about 1) that weight both actors, and a flow's log-scales and shifts would be
+    rounded the same way. The output layers are a sliver of a step's FLOPs. Same parameters and state-dict keys as
+    ``nn.Linear``; in float32 it computes exactly what ``nn.Linear`` does.
+    """
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        with float32_region(x):
+            return F.linear(upcast(x), self.weight, self.bias)
 
 
 def mlp(
@@ -66,7 +80,7 @@ def mlp(
             layers.append(nn.LayerNorm(h))
         width = h
     if out_dim is not None:
-        last = init(nn.Linear(width, out_dim))
+        last = init(OutputLinear(width, out_dim))
         if zero_last:
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
@@ -114,7 +128,7 @@ def export_mlp(
     written: dict[str, np.ndarray] = {}
     for i, layer in enumerate(modules):
         name = f"{prefix}.{i}"
-        if type(layer) is nn.Linear and layer.bias is not None:
+        if type(layer) in (nn.Linear, OutputLinear) and layer.bias is not None:
             weight = as_array(layer.weight, copy=False).T  # the transposed view; copied only for an export
             written[name + ".w"] = weight.copy() if copy else weight
             written[name + ".b"] = as_array(layer.bias, copy)
@@ -181,8 +195,11 @@ class EnsembleMLP(nn.Module):
         else:
             hs = [th.addmm(self.biases[0][m], x[m], self.weights[0][m]) for m in range(self.n)]
         for i in range(len(self.weights)):
-            if i > 0:
+            if 0 < i < last:
                 hs = [th.addmm(self.biases[i][m], h, self.weights[i][m]) for m, h in enumerate(hs)]
+            elif i == last > 0:
+                with float32_region(hs[0]):  # the output layer in float32: see OutputLinear
+                    hs = [th.addmm(self.biases[i][m], upcast(h), self.weights[i][m]) for m, h in enumerate(hs)]
             if i < last:
                 hs = [F.gelu(h) for h in hs]
                 if self.layer_norm:
