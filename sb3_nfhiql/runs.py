@@ -123,10 +123,40 @@ def with_resumed_flags(args: argparse.Namespace, argv: Sequence[str], parser: An
     if not saved:
         return args  # resume_point names what is missing
     merged = dict(vars(args))
+    actions = {action.dest: action for action in parser.train_parser._actions}
     for key, value in (_run_yaml(saved[0]) or {}).items():
         if key in merged and key not in given and key not in ("command", "resume_from", "debug"):
+            if key in actions:
+                _check_saved_flag(saved[0], key, value, actions[key])
             merged[key] = value
     return argparse.Namespace(**merged)
+
+
+def _check_saved_flag(path: pathlib.Path, key: str, value: Any, action: argparse.Action) -> None:
+    """A value of ``args.yml`` gets the checks its flag gets on the command line: its type, its choices."""
+    flag = max(action.option_strings, key=len) if action.option_strings else key
+    if value is None:
+        return
+    if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+        kind, ok = "true or false", isinstance(value, bool)
+    else:
+        item_type = action.type or str
+        kind = {int: "an integer", float: "a number", str: "a string"}.get(item_type, "a value")
+
+        def fits(v: Any) -> bool:
+            if item_type is float:
+                return isinstance(v, (int, float)) and not isinstance(v, bool)
+            return isinstance(v, item_type) and not (item_type is int and isinstance(v, bool))
+
+        if action.nargs in ("*", "+"):
+            kind, ok = f"a list of {kind.split(' ', 1)[1]}s", isinstance(value, list) and all(map(fits, value))
+        else:
+            ok = fits(value)
+        if ok and action.choices is not None:
+            values = value if isinstance(value, list) else [value]
+            kind, ok = f"one of {list(action.choices)}", all(v in action.choices for v in values)
+    if not ok:
+        raise ValueError(f"--resume-from: {path}: {key}: expected {kind} (as {flag} takes), found {value!r}")
 
 
 # What may change between a run and its resumption: its length and how it reports.

@@ -239,3 +239,31 @@ def test_resume_from_refuses_what_it_cannot_continue(tmp_path, data_dir, capsys)
     (run / "rl_model_2_steps.zip").unlink(), (run / "rl_model_4_steps.zip").unlink()
     assert main([*base, "--resume-from", str(run)]) == 2
     assert "expected rl_model_N_steps.zip checkpoints (train with --save-freq)" in capsys.readouterr().err
+
+
+def test_resume_from_checks_the_flags_it_reads_from_args_yml(tmp_path, data_dir, capsys) -> None:
+    """A value of the run's args.yml gets its flag's checks (type, choices), in one line naming the file and key."""
+    base = ["train", "--algo", "nfhiql", "--env", ENV, "-n", "4", "--dataset-episodes", "3", "--eval-freq", "0",
+            "--no-final-eval", "-f", str(tmp_path), "--threads", "1", "--no-progress", "--save-freq", "2",
+            "-params", "batch_size:32", TINY]
+    assert main(base) == 0
+    run = tmp_path / "nfhiql" / f"{ENV}_1"
+    (run / f"{ENV}.zip").unlink()
+    saved = run / ENV / "args.yml"
+    good = yaml.safe_load(saved.read_text())
+    cases = {
+        "threads": ("many", "threads: expected an integer (as --threads takes), found 'many'"),
+        "dataset": ([1, 2], "dataset: expected a string (as --dataset takes), found [1, 2]"),
+        "tensorboard_log": (5, "tensorboard_log: expected a string (as --tensorboard-log takes), found 5"),
+        "precision": ("fp16", "precision: expected one of ['fp32', 'bf16'] (as --precision takes), found 'fp16'"),
+        "no_progress": ("yes", "no_progress: expected true or false (as --no-progress takes), found 'yes'"),
+        "hyperparams": ([1], "hyperparams: expected a list of strings (as --hyperparams takes), found [1]"),
+    }
+    for key, (value, message) in cases.items():
+        saved.write_text(yaml.safe_dump({**good, key: value}))
+        capsys.readouterr()
+        assert main(["train", "--resume-from", str(run)]) == 2, key
+        err = capsys.readouterr().err
+        assert f"--resume-from: {saved}: {message}" in err and len(err.strip().splitlines()) == 1, err
+    saved.write_text(yaml.safe_dump(good))
+    assert main(["train", "--resume-from", str(run)]) == 0
