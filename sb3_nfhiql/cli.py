@@ -382,9 +382,9 @@ def enjoy(args: argparse.Namespace) -> Any:
         model_file = model_file_name(env_id, args.load_best, args.load_checkpoint)
         run = find_run_dir(args.log_folder, args.algo, env_id, args.exp_id, model_file)
         path = run / model_file
-        config = run / env_id / "config.yml"
-        if config.exists():
-            env_kwargs = dict((yaml.safe_load(config.read_text()) or {}).get("env_kwargs") or {})
+        from sb3_nfhiql.run_files import run_env_kwargs
+
+        env_kwargs = run_env_kwargs(run / env_id / "config.yml")
     env_kwargs.update(cli_env_kwargs)
     from sb3_nfhiql.algos import load_model
 

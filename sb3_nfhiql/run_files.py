@@ -21,6 +21,9 @@ MAX_RUN_FILE_BYTES = 1 << 20
 MAX_YAML_BYTES = 16 << 20
 #: values in a YAML file once its aliases are expanded
 MAX_YAML_NODES = 1_000_000
+#: the longest evaluation episode a run file may ask for (OGBench's longest task is 4,000 steps)
+MAX_EPISODE_STEPS = 100_000
+EPISODE_LIMIT_KEYS = ("max_episode_steps", "time_limit")
 
 
 class RunFileError(ValueError):
@@ -119,6 +122,26 @@ def _check_env_kwargs(path: pathlib.Path, data: dict[str, Any]) -> None:
     value = data.get("env_kwargs")
     if value is not None and not isinstance(value, dict):
         raise RunFileError(f"{path}: env_kwargs: expected a mapping or null, found {type(value).__name__}")
+    for key in EPISODE_LIMIT_KEYS:
+        limit = (value or {}).get(key)
+        if limit is not None and not (isinstance(limit, int) and not isinstance(limit, bool)
+                                      and 1 <= limit <= MAX_EPISODE_STEPS):
+            # a file's 1e9-step episode would evaluate forever; a longer one can still be asked for explicitly
+            raise RunFileError(f"{path}: env_kwargs.{key}: expected an integer from 1 to {MAX_EPISODE_STEPS} (a "
+                               f"longer episode is given on the command line), found {limit!r}")
+
+
+def run_env_kwargs(path: pathlib.Path) -> dict[str, Any]:
+    """The ``env_kwargs`` of a run's ``config.yml`` (empty without the file), checked as :func:`check_run_files`
+    checks them.
+
+    :param path: ``RUN/ENV/config.yml``
+    """
+    config = read_run_file(path)
+    if config is None:
+        return {}
+    _check_env_kwargs(path, config)
+    return dict(config.get("env_kwargs") or {})
 
 
 def check_run_files(params_dir: pathlib.Path) -> None:
@@ -157,6 +180,6 @@ def zoo_params_dir(folder: str, algo: str, env: str, exp_id: int) -> pathlib.Pat
 
 
 __all__ = [
-    "MAX_RUN_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_NODES", "RunFileError", "check_run_files", "expanded_nodes",
-    "load_yaml", "read_run_file", "zoo_params_dir",
+    "MAX_EPISODE_STEPS", "MAX_RUN_FILE_BYTES", "MAX_YAML_BYTES", "MAX_YAML_NODES", "RunFileError", "check_run_files",
+    "expanded_nodes", "load_yaml", "read_run_file", "run_env_kwargs", "zoo_params_dir",
 ]

@@ -267,3 +267,20 @@ def test_resume_from_checks_the_flags_it_reads_from_args_yml(tmp_path, data_dir,
         assert f"--resume-from: {saved}: {message}" in err and len(err.strip().splitlines()) == 1, err
     saved.write_text(yaml.safe_dump(good))
     assert main(["train", "--resume-from", str(run)]) == 0
+
+
+def test_enjoy_refuses_an_endless_episode_from_the_run_files(tmp_path, data_dir, capsys) -> None:
+    """``env_kwargs: {max_episode_steps: 1e9}`` in a downloaded run's config.yml made enjoy run forever."""
+    logs = tmp_path / "logs"
+    assert main(["train", "--env", ENV, "-n", "2", "--dataset-episodes", "2", "--eval-freq", "0", "--no-final-eval",
+                 "-f", str(logs), "--threads", "1", "--no-progress", "-v", "0", "-params", "batch_size:8", TINY]) == 0
+    config = logs / "nfhiql" / f"{ENV}_1" / ENV / "config.yml"
+    good = yaml.safe_load(config.read_text())
+    for key, value in (("max_episode_steps", 1e9), ("time_limit", 10**9), ("time_limit", "long")):
+        config.write_text(yaml.safe_dump({**good, "env_kwargs": {key: value}}))
+        capsys.readouterr()
+        assert main(["enjoy", "--env", ENV, "-f", str(logs), "--eval-episodes", "1"]) == 2
+        err = capsys.readouterr().err
+        assert f"{config}: env_kwargs.{key}: expected an integer from 1 to 100000" in err, err
+    config.write_text(yaml.safe_dump({**good, "env_kwargs": {"max_episode_steps": 5}}))
+    assert main(["enjoy", "--env", ENV, "-f", str(logs), "--eval-episodes", "1"]) == 0
