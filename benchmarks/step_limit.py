@@ -170,12 +170,19 @@ CATEGORIES = {
 
 def profile_breakdown(model: Any, steps: int) -> dict[str, float]:
     """ms per step by :data:`CATEGORIES` (operators' self time under ``torch.profiler``, which adds its own
-    overhead per operator), plus ``"other"`` and the operator count."""
+    overhead per operator), plus ``"other"`` and the operator count, of eager steps (a compiled step's fused
+    kernels have no operator names to sort by)."""
     from torch.profiler import ProfilerActivity, profile
 
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
-        for _ in range(steps):
+    loss_fn, model._loss_fn = model._loss_fn, None
+    try:
+        for _ in range(3):
             model.train_step()
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(steps):
+                model.train_step()
+    finally:
+        model._loss_fn = loss_fn
     out = dict.fromkeys([*CATEGORIES, "other"], 0.0)
     calls = 0
     for event in prof.key_averages():
@@ -213,8 +220,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="compile_losses: the entry's, or forced on / off")
     parser.add_argument("--out", default=None, help="write the rows as JSON here")
     parser.add_argument("--profile", type=int, default=0, metavar="N",
-                        help="then profile N steps of each algo x precision at the first thread count: ms per step "
-                        "by kind of operator (matmuls, GELU, LayerNorm, casts, Adam, other)")
+                        help="then profile N eager steps of each algo x precision at the first thread count: ms per "
+                        "step by kind of operator (matmuls, GELU, LayerNorm, casts, Adam, other)")
     args = parser.parse_args(argv)
     if "bf16" in args.precisions and bf16_unsupported(th.device("cpu")):
         parser.error(f"--precisions bf16: {bf16_unsupported(th.device('cpu'))}")
@@ -230,7 +237,7 @@ def main(argv: list[str] | None = None) -> None:
             first = row["threads"] == args.threads[0]
             row["profile"] = breakdown[f"{row['algo']} {row['precision']}"] if first else None
         kinds = [*CATEGORIES, "other"]
-        print(f"\nWhere a step goes ({args.threads[0]} thread(s), torch.profiler self time, ms per step):")
+        print(f"\nWhere an eager step goes ({args.threads[0]} thread(s), torch.profiler self time, ms per step):")
         print_table(["config", *kinds, "total", "aten calls"],
                     [[k, *(f"{b[c]:.1f}" for c in kinds), f"{sum(b[c] for c in kinds):.1f}", f"{b['aten calls']:.0f}"]
                      for k, b in breakdown.items()])

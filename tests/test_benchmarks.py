@@ -229,7 +229,7 @@ def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
     assert row["limit_ms"] == pytest.approx(1000 * row["gflop_per_step"] / row["gemm_gflops_fp32"])
     assert row["x_limit_min"] <= row["x_limit"] <= row["x_limit_max"] and not row["compiled"]
     printed = capsys.readouterr().out
-    assert "| hiql | 1 | fp32 | no | 0.29 |" in printed and "Where a step goes (1 thread(s)" in printed
+    assert "| hiql | 1 | fp32 | no | 0.29 |" in printed and "Where an eager step goes (1 thread(s)" in printed
     assert row["profile"]["matmuls"] > 0 and row["profile"]["aten calls"] > 100
     monkeypatch.setattr(precision, "_cpu_flags", lambda: {})
     with pytest.raises(SystemExit):
