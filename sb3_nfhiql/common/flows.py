@@ -24,7 +24,7 @@ from torch.nn import functional as F
 
 from sb3_nfhiql.common.heads import ConditionalHead, standard_normal_log_prob
 from sb3_nfhiql.common.networks import as_array, describes, export_mlp, mlp
-from sb3_nfhiql.common.precision import float32_region, upcast
+from sb3_nfhiql.common.precision import float32_region
 
 PERMUTATIONS = ("reverse", "random", "lu")
 
@@ -65,8 +65,7 @@ class AffineCoupling(nn.Module):
 
     def shift_and_log_scale(self, kept: Tensor, features: Tensor) -> tuple[Tensor, Tensor]:
         """Shift and (clamped) log-scale of the transformed coordinates, each ``[B, dim - dim // 2]``."""
-        # float32 out of the net (a no-op in float32): log-determinants are float32 sums under bf16 autocast
-        shift, log_scale = upcast(self.net(torch.cat([kept, features], -1))).chunk(2, -1)
+        shift, log_scale = self.net(torch.cat([kept, features], -1)).chunk(2, -1)  # float32: net ends in OutputLinear
         if self.log_scale_bound is not None:
             log_scale = self.log_scale_bound * torch.tanh(log_scale / self.log_scale_bound)
         if self.training and log_scale.numel():  # logged in training only; an empty batch has no maximum

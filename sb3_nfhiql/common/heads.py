@@ -18,7 +18,6 @@ import torch
 from torch import Tensor, nn
 
 from sb3_nfhiql.common.networks import OutputLinear, describes, export_mlp, mlp, reference_init_
-from sb3_nfhiql.common.precision import upcast
 from sb3_nfhiql.common.runtime import RUNTIME_STRATEGIES
 
 DETERMINISTIC_STRATEGIES = ("zero", "mode", "best_of_n", "temperature")
@@ -280,10 +279,9 @@ class DiagGaussianHead(ConditionalHead):
     def mean_and_log_std(self, context: Tensor) -> tuple[Tensor, Tensor]:
         """Mean ``[B, dim]`` and log std (``[B, dim]`` or ``[dim]``, broadcastable) at ``context``."""
         h = self.trunk(context)
-        # float32 out of the nets (a no-op in float32): the density is summed in float32 under bf16 autocast
-        mean = upcast(self.mean_layer(h))
+        mean = self.mean_layer(h)  # OutputLinear: float32 also under bf16 autocast
         if self.log_std_layer is not None:
-            log_std = upcast(self.log_std_layer(h)).clamp(*self.log_std_bounds)
+            log_std = self.log_std_layer(h).clamp(*self.log_std_bounds)
             if log_std.numel():  # a shape check, not a tensor value: no host-device sync
                 self._last_max_log_std = log_std.detach().abs().amax()
         elif self.log_std is not None:
@@ -303,7 +301,7 @@ class DiagGaussianHead(ConditionalHead):
         return mean + z * log_std.exp(), standard_normal_log_prob(z) - log_std.expand_as(mean).sum(-1)
 
     def _zero(self, context: Tensor) -> Tensor:
-        return upcast(self.mean_layer(self.trunk(context)))
+        return self.mean_layer(self.trunk(context))
 
     def push(self, u: Tensor, context: Tensor) -> tuple[Tensor, Tensor]:
         mean, log_std = self.mean_and_log_std(context)

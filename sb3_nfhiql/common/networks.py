@@ -8,6 +8,7 @@ layer (the caller then stays with PyTorch).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -186,20 +187,21 @@ class EnsembleMLP(nn.Module):
         """:param x: ``[B, in_dim]`` (shared by all members) or ``[n, B, in_dim]``
         :return: ``[n, B, out_dim]``"""
         last = len(self.weights) - 1
-        if x.dim() == 2:
-            # A shared input meets all members in one wider matmul: [B, in] @ [in, n * out].
-            w, b = self.weights[0], self.biases[0]
-            fan_in, fan_out = w.shape[1], w.shape[2]
-            wide = th.addmm(b.view(1, -1), x, w.permute(1, 0, 2).reshape(fan_in, self.n * fan_out))
-            hs = list(wide.split(fan_out, dim=1))
-        else:
-            hs = [th.addmm(self.biases[0][m], x[m], self.weights[0][m]) for m in range(self.n)]
+        hs: list[th.Tensor] = []
         for i in range(len(self.weights)):
-            if 0 < i < last:
-                hs = [th.addmm(self.biases[i][m], h, self.weights[i][m]) for m, h in enumerate(hs)]
-            elif i == last > 0:
-                with float32_region(hs[0]):  # the output layer in float32: see OutputLinear
-                    hs = [th.addmm(self.biases[i][m], upcast(h), self.weights[i][m]) for m, h in enumerate(hs)]
+            # The output layer in float32 under bfloat16 autocast (see OutputLinear); the others as autocast says.
+            with float32_region(x) if i == last else contextlib.nullcontext():
+                if i == 0 and x.dim() == 2:
+                    # A shared input meets all members in one wider matmul: [B, in] @ [in, n * out].
+                    w, b = self.weights[0], self.biases[0]
+                    fan_in, fan_out = w.shape[1], w.shape[2]
+                    x_in = upcast(x) if i == last else x
+                    wide = th.addmm(b.view(1, -1), x_in, w.permute(1, 0, 2).reshape(fan_in, self.n * fan_out))
+                    hs = list(wide.split(fan_out, dim=1))
+                else:
+                    inputs = list(x) if i == 0 else hs
+                    hs = [th.addmm(self.biases[i][m], upcast(h) if i == last else h, self.weights[i][m])
+                          for m, h in enumerate(inputs)]
             if i < last:
                 hs = [F.gelu(h) for h in hs]
                 if self.layer_norm:
@@ -207,7 +209,7 @@ class EnsembleMLP(nn.Module):
                         F.layer_norm(h, h.shape[-1:], self.ln_weights[i][m, 0], self.ln_biases[i][m, 0])
                         for m, h in enumerate(hs)
                     ]
-        return upcast(th.stack(hs))  # float32 out (a no-op in float32): TD targets are float32 under bf16 autocast
+        return th.stack(hs)
 
     def export(self, prefix: str, arrays: dict[str, np.ndarray], copy: bool) -> dict[str, Any] | None:
         """The NumPy spec of the ensemble: per layer ``i`` the members' stacked weights ``f"{prefix}.{i}.w"``
@@ -250,7 +252,7 @@ class GoalRep(nn.Module):
         self.net = mlp(obs_dim + goal_dim, hidden, rep_dim, layer_norm=layer_norm)
 
     def forward(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
-        return length_normalize(upcast(self.net(th.cat([obs, goal], dim=-1))))
+        return length_normalize(self.net(th.cat([obs, goal], dim=-1)))
 
 
 def length_normalize(h: th.Tensor, eps: float = 1e-6) -> th.Tensor:

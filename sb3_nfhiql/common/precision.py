@@ -2,9 +2,10 @@
 
 ``precision="bf16"`` runs each gradient step's forward pass under ``torch.autocast(device, torch.bfloat16)``:
 linear layers (``addmm``, ``mm``, ``linear``) take bfloat16 copies of their float32 inputs and weights, so the
-matmuls run on the CPU's AVX512-BF16 / AMX instructions (oneDNN) or CUDA's tensor cores. Everything a density or a
-loss is built from leaves the networks in float32 (each head casts its net's output back, a no-op in float32), so
-log-determinants, log-probabilities, expectile and AWR weights are float32 sums. Parameters, gradients and Adam's
+matmuls run on the CPU's AVX512-BF16 / AMX instructions (oneDNN) or CUDA's tensor cores. Every network's output
+layer computes in float32 (:class:`sb3_nfhiql.common.networks.OutputLinear`, in a :func:`float32_region` on
+:func:`upcast` inputs), so values, log-determinants, log-probabilities, expectile and AWR weights keep float32
+resolution. Parameters, gradients and Adam's
 state stay float32: the optimiser updates the master weights.
 
 Unlike ``matmul_precision="medium"`` (a float32 matmul that may round its inputs inside), autocast hands oneDNN

@@ -10,7 +10,6 @@ import torch as th
 
 from sb3_nfhiql.common.networks import EnsembleMLP, mlp
 from sb3_nfhiql.common.policies import FlatGoalPolicy
-from sb3_nfhiql.common.precision import upcast
 
 
 class GCIQLPolicy(FlatGoalPolicy):
@@ -48,7 +47,7 @@ class GCIQLPolicy(FlatGoalPolicy):
 
     def values(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
         """``V(s, g)`` from scaled inputs: ``(B,)``."""
-        return upcast(self.value(th.cat([obs, goal], dim=-1)).squeeze(-1))  # float32 out under bf16 autocast
+        return self.value(th.cat([obs, goal], dim=-1)).squeeze(-1)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
