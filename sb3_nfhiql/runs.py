@@ -12,18 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from sb3_nfhiql.run_files import read_run_file
+
 # ---- run folders -------------------------------------------------------------------------------------------
-
-def _run_yaml(path: pathlib.Path) -> Any:
-    """A run folder's ``args.yml`` / ``config.yml``, read within :func:`sb3_nfhiql.run_files.load_yaml`'s bounds, as a
-    mapping (a file of another shape is named)."""
-    from sb3_nfhiql.run_files import MAX_RUN_FILE_BYTES, load_yaml
-
-    data = load_yaml(path, str(path), ValueError, MAX_RUN_FILE_BYTES)
-    if data is not None and not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping of settings, found {type(data).__name__}")
-    return data
-
 
 def _run_ids(root: pathlib.Path, env_id: str) -> list[int]:
     return sorted(
@@ -88,7 +79,7 @@ def resume_point(flag: str, run_dir: pathlib.Path, algo: str, env_id: str) -> tu
         found = sorted(p.parent.name for p in run_dir.glob("*/args.yml"))
         raise ValueError(f"{flag}: expected a run of env {env_id!r} ({env_id}/args.yml), found runs of {found}")
 
-    saved_algo = (_run_yaml(saved) or {}).get("algo")
+    saved_algo = (read_run_file(saved) or {}).get("algo")
     if saved_algo != algo:
         raise ValueError(f"{flag}: expected a run of --algo {algo!r}, found a run of {saved_algo!r} in {run_dir}")
     point = latest_checkpoint(run_dir)
@@ -124,7 +115,7 @@ def with_resumed_flags(args: argparse.Namespace, argv: Sequence[str], parser: An
         return args  # resume_point names what is missing
     merged = dict(vars(args))
     actions = {action.dest: action for action in parser.train_parser._actions}
-    for key, value in (_run_yaml(saved[0]) or {}).items():
+    for key, value in (read_run_file(saved[0]) or {}).items():
         if key in merged and key not in given and key not in ("command", "resume_from", "debug"):
             if key in actions:
                 _check_saved_flag(saved[0], key, value, actions[key])
@@ -172,7 +163,7 @@ def check_resumed_config(flag: str, saved: pathlib.Path, config: dict[str, Any])
     :param config: what this invocation would write there
     """
 
-    before = _run_yaml(saved) if saved.is_file() else {}
+    before = read_run_file(saved) or {}
     changed = sorted(k for k in set(before) | set(config)
                      if k not in RESUMABLE_CHANGES and _plain(before.get(k)) != _plain(config.get(k)))
     if changed:
