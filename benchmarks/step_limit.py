@@ -27,7 +27,6 @@ import pathlib
 import platform
 import statistics
 import sys
-import time
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -40,7 +39,9 @@ from sb3_nfhiql.algos import get_algo  # noqa: E402
 from sb3_nfhiql.common.precision import PRECISIONS, bf16_unsupported  # noqa: E402
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams  # noqa: E402
 
-from speed import print_table, synthetic_dataset  # noqa: E402
+from speed import print_table, synthetic_dataset, timed  # noqa: E402
+
+CPU = th.device("cpu")
 
 # Observation and action widths of the envs the zoo files name (OGBench's), so that no env is built. The synthetic
 # data's goals are its observations, as in OGBench's goal-conditioned agents.
@@ -58,14 +59,7 @@ def env_widths(env_id: str) -> tuple[int, int]:
 def gemm_gflops(dtype: th.dtype, n: int = 256, iters: int = 200) -> float:
     """GFLOP/s of an ``n x n @ n x n`` product at the current thread count (median of ``iters`` calls)."""
     a, b = th.randn(n, n, dtype=dtype), th.randn(n, n, dtype=dtype)
-    for _ in range(10):
-        a @ b
-    times = []
-    for _ in range(iters):
-        t = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t)
-    return 2 * n**3 / statistics.median(times) / 1e9
+    return 2 * n**3 / statistics.median(timed(lambda: a @ b, iters, 10, CPU)) / 1e9
 
 
 def build(algo: str, entry: str, precision: str, compile_losses: str) -> Any:
@@ -81,7 +75,6 @@ def build(algo: str, entry: str, precision: str, compile_losses: str) -> Any:
     model = cls(hp.policy, dataset=synthetic_dataset(obs_dim, act_dim), seed=0, device="cpu", precision=precision,
                 **kwargs)
     model.learn(2)  # sets up the loss function (compiled where the entry says so) and the allocator
-    model._maybe_compile(10**9 if kwargs.get("compile_losses") else 0)
     model.policy.set_training_mode(True)
     return model
 
@@ -99,12 +92,7 @@ def step_gflop(model: Any) -> float:
 
 
 def median_ms(fn: Callable[[], Any], steps: int) -> float:
-    times = []
-    for _ in range(steps):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1000 * statistics.median(times)
+    return 1000 * statistics.median(timed(fn, steps, 0, CPU))
 
 
 def measure(

@@ -378,7 +378,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             self.set_dataset(self.dataset_source)
         if not (isinstance(total_timesteps, (int, np.integer)) and total_timesteps >= 0):
             raise ValueError(f"total_timesteps: expected an integer >= 0, found {total_timesteps!r}")
-        check_precision(getattr(self, "precision", "fp32"), self.device)  # a loaded zip's, on this machine
+        check_precision(self.precision, self.device)  # a loaded zip's, on this machine
         if log_interval is None:  # rl-zoo's way of turning logging off
             log_interval = sys.maxsize
         if not (isinstance(log_interval, (int, np.integer)) and log_interval >= 1):
