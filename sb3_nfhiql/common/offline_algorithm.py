@@ -4,15 +4,12 @@ that counts gradient steps, logging, non-finite checks and atomic saves."""
 from __future__ import annotations
 
 import io
-import json
 import math
 import os
 import pathlib
 import sys
-import tempfile
 import time
 import warnings
-import zipfile
 from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
@@ -453,26 +450,7 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.torch_rng_state = th.get_rng_state()
         buffer = io.BytesIO()
         super().save(buffer, exclude, include)  # type: ignore[arg-type]
-        with zipfile.ZipFile(buffer, "a") as zf:
-            manifest = save_util.build_manifest(self, zf.read("data"), type(self).__name__)
-            zf.writestr(save_util.MANIFEST_NAME, json.dumps(manifest, indent=1))
-        if not isinstance(path, (str, os.PathLike)):
-            path.write(buffer.getvalue())
-            return
-        path = pathlib.Path(path)
-        if path.suffix != ".zip":
-            path = path.with_suffix(".zip")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".zip.tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(buffer.getvalue())
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        save_util.write_checkpoint(self, buffer, path)
 
     @classmethod
     def load(  # type: ignore[override]

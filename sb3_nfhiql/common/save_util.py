@@ -16,7 +16,10 @@ import hashlib
 import io
 import json
 import math
+import os
+import pathlib
 import sys
+import tempfile
 import warnings
 import zipfile
 from typing import Any
@@ -268,6 +271,37 @@ def safe_custom_objects(
                 "or allow_pickle=True for a file from a source you trust"
             )
     return {**given, **decoded}
+
+def write_checkpoint(model: Any, buffer: io.BytesIO, path: Any) -> None:
+    """Add the manifest to the SB3 zip in ``buffer`` and write it out: to a file object as it is, to a path (``.zip``
+    added) through a temporary file in the same folder, synced and renamed, so that a crash mid-save keeps the old
+    file.
+
+    :param model: the model SB3 saved into ``buffer``
+    :param buffer: SB3's zip
+    :param path: a path or a file object
+    """
+    with zipfile.ZipFile(buffer, "a") as zf:
+        manifest = build_manifest(model, zf.read("data"), type(model).__name__)
+        zf.writestr(MANIFEST_NAME, json.dumps(manifest, indent=1))
+    if not isinstance(path, (str, os.PathLike)):
+        path.write(buffer.getvalue())
+        return
+    path = pathlib.Path(path)
+    if path.suffix != ".zip":
+        path = path.with_suffix(".zip")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".zip.tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buffer.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
 
 def open_checkpoint(
     cls: type, path: Any, custom_objects: dict[str, Any] | None, allow_pickle: bool
