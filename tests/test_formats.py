@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from sb3_nfhiql import formats
-from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, build
+from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset
 from sb3_nfhiql.datasets import load_dataset
 from sb3_nfhiql.formats import d4rl, find_format, minari, npz, read_path, save_npz
+from sb3_nfhiql.formats.conversion import build
 
 from conftest import point_dataset
 
