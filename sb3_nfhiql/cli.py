@@ -51,9 +51,11 @@ from sb3_nfhiql.runs import (  # noqa: F401
     _plain,
     _run_config,
     _run_ids,
+    check_model_source,
     claim_run_dir,
     find_run_dir,
     holds_saved_model,
+    load_run_model,
     model_file_name,
     next_run_dir,
     plot_runs,
@@ -102,13 +104,26 @@ def _add_common(p: argparse.ArgumentParser, default_episodes: str) -> None:
     add_debug(p, argparse.SUPPRESS)
 
 
+def _add_model_source(p: argparse.ArgumentParser, default_episodes: str) -> None:
+    """The flags that say which trained model to load, and how to run it (``enjoy``, ``plot-rollouts``)."""
+    _add_common(p, default_episodes)
+    p.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest that holds the model)")
+    p.add_argument("--load-best", action="store_true", help="load best_model.zip")
+    p.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_N_steps.zip")
+    p.add_argument("--model", default=None, help="path of a model zip (instead of a run folder)")
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic ones")
+    p.add_argument("--allow-pickle", action="store_true",
+                   help="load a zip without a manifest (sb3-nfhiql <= 0.3.0) by unpickling it: this runs any "
+                   "code the file holds, so only for files from a source you trust")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``sb3-nfhiql`` parser: ``train``, ``enjoy`` (alias ``eval``), ``generate``, ``plot``."""
     from sb3_nfhiql.datasets import BUILTIN_DATASETS
 
     parser = _Parser(prog=PROG, description=__doc__, formatter_class=_MainHelpFormatter)
     add_debug(parser, False)
-    sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot,optimize,sweep}")
+    sub = parser.add_subparsers(dest="command", metavar="{train,enjoy,generate,plot,plot-rollouts,optimize,sweep}")
 
     train = parser.train_parser = sub.add_parser(  # type: ignore[attr-defined]
         "train", help="train an agent from an offline dataset", formatter_class=_HelpFormatter,
@@ -145,16 +160,21 @@ def build_parser() -> argparse.ArgumentParser:
                            formatter_class=_HelpFormatter,
                            description="Evaluate a trained run (the latest that holds the model, or --exp-id N) "
                            "or a model zip (--model).")
-    _add_common(enjoy, "50")
-    enjoy.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest that holds the model)")
-    enjoy.add_argument("--load-best", action="store_true", help="load best_model.zip")
-    enjoy.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_N_steps.zip")
-    enjoy.add_argument("--model", default=None, help="path of a model zip (instead of a run folder)")
-    enjoy.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic ones")
+    _add_model_source(enjoy, "50")
     enjoy.add_argument("--video-dir", default=None, help="record one episode per task (needs MUJOCO_GL)")
-    enjoy.add_argument("--allow-pickle", action="store_true",
-                       help="load a zip without a manifest (sb3-nfhiql <= 0.3.0) by unpickling it: this runs any "
-                       "code the file holds, so only for files from a source you trust")
+
+    rollouts = sub.add_parser("plot-rollouts", help="draw a trained maze agent's episodes and subgoals to a PNG",
+                              formatter_class=_HelpFormatter,
+                              description="Draw each task's episodes of a trained run (found as enjoy finds it) "
+                              "over the maze map: walls, start, goal, path, success, and the subgoals the high level "
+                              "proposed. The episodes are those 'enjoy --n-eval-envs 1' evaluates with the same "
+                              "--seed and --eval-episodes.")
+    _add_model_source(rollouts, "3")
+    rollouts.add_argument("-o", "--output", default="rollouts.png", help="image file to write")
+    rollouts.add_argument("--tasks", type=int, nargs="+", default=[1, 2, 3, 4, 5], help="evaluation task ids")
+    rollouts.add_argument("--subgoal-every", type=int, default=10,
+                          help="draw the subgoal planned at most once per N steps (a policy may re-plan every step)")
+    rollouts.add_argument("--title", default=None, help="figure title (default: the model's path)")
 
     gen = sub.add_parser("generate", help="generate a built-in dataset into the cache", formatter_class=_HelpFormatter,
                          description=f"Generate a built-in dataset into the cache. Built-in datasets: "
@@ -363,38 +383,11 @@ def enjoy(args: argparse.Namespace) -> Any:
     :param args: the parsed ``enjoy`` arguments
     :return: the evaluation result
     """
-    from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.evaluation import evaluate_goal_reaching
 
-    _check_int("--eval-episodes", args.eval_episodes, 1)
-    _check_int("--n-eval-envs", args.n_eval_envs, 1)
-    _check_int("--exp-id", args.exp_id, 0)
-    _check_int("--load-checkpoint", args.load_checkpoint, 1)
-    _check_device(args.device)
-    _set_threads(args.threads)
+    check_model_source(args)
     env_id = args.env or DEFAULT_ENV
-    get_algo(args.algo)  # an unknown name is refused before any folder is searched
-    cli_env_kwargs = _kv(args.eval_env_kwargs, "--eval-env-kwargs")
-    env_kwargs: dict[str, Any] = {}
-    if args.model:
-        path = pathlib.Path(args.model)
-    else:
-        model_file = model_file_name(env_id, args.load_best, args.load_checkpoint)
-        run = find_run_dir(args.log_folder, args.algo, env_id, args.exp_id, model_file)
-        path = run / model_file
-        from sb3_nfhiql.run_files import run_env_kwargs
-
-        env_kwargs = run_env_kwargs(run / env_id / "config.yml")
-    env_kwargs.update(cli_env_kwargs)
-    from sb3_nfhiql.algos import load_model
-
-    model = load_model(args.algo, path, device=args.device, allow_pickle=args.allow_pickle)
-    widths = {
-        "observation": _space_width(model.observation_space, "observation"),
-        "goal": _space_width(model.observation_space, "desired_goal"),
-        "action": _space_width(model.action_space),
-    }
-    check_widths("model", f"model {str(path)!r}", widths, env_id, goal_env_widths(env_id, env_kwargs))
+    model, path, env_kwargs = load_run_model(args, env_id)
     print(f"Loaded {path}")
     episodes = args.eval_episodes if args.eval_episodes is not None else 50
     result = evaluate_goal_reaching(
@@ -437,6 +430,10 @@ def _dispatch(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         generate(args)
     elif args.command == "plot":
         print(plot_runs(args.runs, args.output, args.title))
+    elif args.command == "plot-rollouts":
+        from sb3_nfhiql.rollouts import plot_rollouts
+
+        print(plot_rollouts(args))
     elif args.command == "optimize":
         from sb3_nfhiql.tune import optimize as tune_optimize
 

@@ -234,6 +234,52 @@ def success_table(result: Any) -> str:
     return "\n".join(lines)
 
 
+def check_model_source(args: argparse.Namespace) -> None:
+    """The numeric flags of a command that loads a trained model (``enjoy``, ``plot-rollouts``), checked before
+    any folder is searched; torch's threads set."""
+    from sb3_nfhiql.cli_checks import _check_device, _check_int, _set_threads
+
+    _check_int("--eval-episodes", args.eval_episodes, 1)
+    _check_int("--n-eval-envs", args.n_eval_envs, 1)
+    _check_int("--exp-id", args.exp_id, 0)
+    _check_int("--load-checkpoint", args.load_checkpoint, 1)
+    _check_device(args.device)
+    _set_threads(args.threads)
+
+
+def load_run_model(args: argparse.Namespace, env_id: str) -> tuple[Any, pathlib.Path, dict[str, Any]]:
+    """The model ``enjoy`` evaluates: ``--model``, else the run's (``-f``, ``--algo``, ``--exp-id``,
+    ``--load-best`` / ``--load-checkpoint``), checked against the env; with the env kwargs the run was evaluated
+    with, ``--eval-env-kwargs`` applied over them.
+
+    :return: ``(model, its path, env kwargs)``
+    """
+    from sb3_nfhiql.algos import get_algo, load_model
+    from sb3_nfhiql.cli_checks import _kv, _space_width, check_widths, goal_env_widths
+
+    get_algo(args.algo)  # an unknown name is refused before any folder is searched
+    cli_env_kwargs = _kv(args.eval_env_kwargs, "--eval-env-kwargs")
+    env_kwargs: dict[str, Any] = {}
+    if args.model:
+        path = pathlib.Path(args.model)
+    else:
+        model_file = model_file_name(env_id, args.load_best, args.load_checkpoint)
+        run = find_run_dir(args.log_folder, args.algo, env_id, args.exp_id, model_file)
+        path = run / model_file
+        from sb3_nfhiql.run_files import run_env_kwargs
+
+        env_kwargs = run_env_kwargs(run / env_id / "config.yml")
+    env_kwargs.update(cli_env_kwargs)
+    model = load_model(args.algo, path, device=args.device, allow_pickle=args.allow_pickle)
+    widths = {
+        "observation": _space_width(model.observation_space, "observation"),
+        "goal": _space_width(model.observation_space, "desired_goal"),
+        "action": _space_width(model.action_space),
+    }
+    check_widths("model", f"model {str(path)!r}", widths, env_id, goal_env_widths(env_id, env_kwargs))
+    return model, path, env_kwargs
+
+
 def plot_runs(
     runs: Sequence[os.PathLike | str], output: os.PathLike | str, title: str | None = None
 ) -> pathlib.Path:
