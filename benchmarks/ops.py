@@ -1,4 +1,4 @@
-"""Operator-level timings behind the 0.3.0 speed decisions (benchmarks/RESULTS.md), on this CPU.
+"""Operator-level timings behind the 0.3.0 speed decisions (benchmarks/studies/speed/history.md), on this CPU.
 
 Each experiment prints median ms (or us) of a few variants, timed in the same process:
 

@@ -240,7 +240,7 @@ def predict_rounds(
 
 
 def print_table(header: list[str], lines: list[list[Any]]) -> None:
-    """A Markdown table, as RESULTS.md quotes it."""
+    """A Markdown table, as the speed study quotes it."""
     for cells in [header, ["---"] * len(header), *lines]:
         print("| " + " | ".join(str(c) for c in cells) + " |")
 

@@ -130,8 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train an agent from an offline dataset into LOG_FOLDER/ALGO/ENV_N.")
     _add_common(train, "the YAML entry's eval_episodes, else 10")
     train.add_argument("-conf", "--conf-file", default=None, help="YAML hyperparameters (default zoo_configs/ALGO.yml)")
-    train.add_argument("--preset", default=None, help="entry ENV@PRESET of the YAML file (cpu, main, authors, "
-                       "cpu-v0.4, cpu-v0.3); default: 'main' when --env is not given (the main job), else the ENV "
+    train.add_argument("--preset", default=None, help="entry ENV@PRESET of the YAML file (cpu, main, authors); "
+                       "default: 'main' when --env is not given (the main job), else the ENV "
                        "entry")
     train.add_argument("--dataset", default=None,
                        help=f"dataset path or built-in name ({', '.join(BUILTIN_DATASETS)}); default: the YAML "

@@ -2,7 +2,7 @@
 
 Robotics users run the policy on small boards, one observation at a time. There, eager PyTorch spends most of
 each call on per-operator overhead (an exact GELU on one row of 256 costs ~24 us; the whole NF-HIQL action
-~2 ms); the same arithmetic in NumPy takes a fraction of that (benchmarks/RESULTS.md). The export is the
+~2 ms); the same arithmetic in NumPy takes a fraction of that (benchmarks/studies/speed/history.md). The export is the
 deterministic action (``u = 0`` through each flow, the mean of a Gaussian head) of the trained model;
 ``tests/test_deploy.py`` checks it against the PyTorch policy.
 

@@ -299,6 +299,7 @@ class GoalEvalCallback(BaseCallback):
         self.best_success = -np.inf
         self.calls_before = 0
         self.last_result: GoalEvalResult | None = None
+        self.eval_seconds = 0.0  # wall time of every evaluation, writing included (not training time)
         self.evaluations_timesteps: list[int] = []
         self.evaluations_results: list[np.ndarray] = []
         self.evaluations_length: list[np.ndarray] = []
@@ -321,6 +322,13 @@ class GoalEvalCallback(BaseCallback):
 
     def evaluate(self) -> bool:
         """Evaluate now, log, save; returns False when ``callback_on_new_best`` asks to stop training."""
+        started = time.perf_counter()
+        try:
+            return self._evaluate()
+        finally:
+            self.eval_seconds += time.perf_counter() - started
+
+    def _evaluate(self) -> bool:
         video_dir = None
         if self.render_video_dir is not None:
             video_dir = pathlib.Path(self.render_video_dir) / str(self.num_timesteps)

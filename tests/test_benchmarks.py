@@ -162,7 +162,7 @@ def test_speed_table_and_interleaved_rows(tmp_path, monkeypatch) -> None:
 
 
 def test_ops_experiments_run(capsys, monkeypatch) -> None:
-    """benchmarks/ops.py, the operator timings behind RESULTS.md, runs its cheap experiments end to end."""
+    """benchmarks/ops.py, the operator timings behind the speed study, runs its cheap experiments end to end."""
     import ops
 
     monkeypatch.setattr(sys, "argv", ["ops.py", "--only", "layer_norm", "faults", "numpy", "--threads", "1"])
@@ -177,8 +177,9 @@ def test_study_carried_between_machines(tmp_path) -> None:
     import numpy as np
     import yaml
 
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "experiments"))
-    from publish_study import publish, restore
+    study = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "studies" / "data_efficiency"
+    sys.path.insert(0, str(study))
+    from publish import publish, restore
 
     def row(seed, final, status="ok"):
         return dict(algo="hiql", env="pointmaze-medium-navigate-v0", fraction=1.0, seed=seed, status=status,

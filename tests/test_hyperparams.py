@@ -127,7 +127,7 @@ def test_expected_table_is_the_old_readers_output() -> None:
 
 
 # 0.4.2: the tuned CPU entries of the two hierarchical methods (the best trial of each Optuna study in
-# benchmarks/results/tuning_v0.4/) became ENV@cpu, and the 0.4.0 ones moved, unchanged, to ENV@cpu-v0.3. Every
+# benchmarks/studies/tuning/) became ENV@cpu (the 0.4.0 ones were kept as ENV@cpu-v0.3 until 0.6.0). Every
 # file gained pointmaze-medium's ENV@main (the main job): its ENV@cpu with 20 evaluation episodes per task, and
 # for NF-HIQL 4k steps evaluated every 2k.
 _TUNED_CPU: dict[str, dict[str, Any]] = {
@@ -148,9 +148,9 @@ _TUNED_CPU: dict[str, dict[str, Any]] = {
 
 
 # 0.4.9: pointmaze-medium's NF-HIQL ENV@cpu (and so ENV@main) gained a 3x256 context encoder in the high-level
-# flow; the 0.4.2 entry moved, unchanged, to ENV@cpu-v0.4 (in hiql.yml too, as a copy of its unchanged @cpu, so
-# that one preset name reruns the data study). pointmaze-large's ENV@cpu is the 0.4.2 one. NF-HIQL's ENV@main
-# trains 3k steps (4k before), evaluated every 1.5k.
+# flow (the 0.4.2 entry was kept as ENV@cpu-v0.4 until 0.6.0). pointmaze-large's ENV@cpu is the 0.4.2 one.
+# NF-HIQL's ENV@main trains 3k steps (4k before), evaluated every 1.5k.
+# 0.6.0: the archived presets left the files; an earlier entry is reproduced from its release tag.
 _CONTEXT_ENCODER_POLICY = (
     "dict(value_hidden=(256, 256, 256), "
     "high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727, context_encoder=(256, 256, 256)), "
@@ -159,14 +159,12 @@ _CONTEXT_ENCODER_POLICY = (
 
 
 def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
-    """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2 and the
-    context encoder of 0.4.9."""
+    """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2, the
+    context encoder of 0.4.9 and no archived presets (0.6.0)."""
     out = expected_resolutions(algo)
     if algo in _TUNED_CPU:
         for env in _PRESET_ENVS["cpu"]:
-            out[f"{env}@cpu-v0.3"] = out.pop(f"{env}@cpu")
             out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
-        out[f"{ENV}@cpu-v0.4"] = out[f"{ENV}@cpu"]
     if algo == "nfhiql":
         out[f"{ENV}@cpu"] = {**out[f"{ENV}@cpu"], "policy_kwargs": _CONTEXT_ENCODER_POLICY}
     main = {"eval_episodes": 20, **({"n_timesteps": 3000, "eval_freq": 1500} if algo == "nfhiql" else {})}

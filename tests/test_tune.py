@@ -233,6 +233,28 @@ def test_a_study_keeps_its_space(tiny) -> None:
                  verbose=0, space="reference")
 
 
+def test_a_time_budget_study_trains_as_many_steps_as_fit(tiny) -> None:
+    """The objective is the success when the budget runs out; the study records what makes budgets comparable."""
+    logs, conf = tiny["root"] / "budget", str(tiny["conf"] / "gcbc.yml")
+    study = optimize("gcbc", ENV, n_trials=1, eval_episodes=1, log_folder=str(logs), conf_file=conf, device="cpu",
+                     verbose=0, time_budget=0.01, threads=1)
+    (trial,) = study.trials
+    assert trial.state.name == "COMPLETE" and 0 <= trial.value <= 1
+    assert 0 < trial.user_attrs["steps"] < 10**9 and trial.user_attrs["training_seconds"] >= 0.6
+    attrs = study.user_attrs
+    assert attrs["time_budget_minutes"] == 0.01 and attrs["threads"] == 1 and attrs["gemm_gflops"] > 0
+    assert attrs["n_timesteps"] == 10**9  # no step cap without -n
+    with pytest.raises(ValueError, match=r"time_budget: expected 0.01 minutes, the budget study .* found 0.02"):
+        optimize("gcbc", ENV, n_trials=1, eval_episodes=1, log_folder=str(logs), conf_file=conf, device="cpu",
+                 verbose=0, time_budget=0.02)
+    with pytest.raises(ValueError, match="pruner: expected 'none' with a time budget .* found 'median'"):
+        optimize("gcbc", ENV, n_trials=1, log_folder=str(logs), conf_file=conf, device="cpu", verbose=0,
+                 time_budget=0.01, pruner="median")
+    with pytest.raises(ValueError, match="time_budget: expected None or minutes > 0, found 0"):
+        optimize("gcbc", ENV, n_trials=1, log_folder=str(logs), conf_file=conf, device="cpu", verbose=0,
+                 time_budget=0)
+
+
 def test_the_pruner_stops_a_trial_at_an_evaluation(tiny, monkeypatch) -> None:
     import sb3_nfhiql.tune.optimize as optimize_module
 

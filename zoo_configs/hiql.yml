@@ -4,9 +4,9 @@
 # from its env's entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # Reference entries: OGBench's impls/agents/hiql.py: Gaussian actors, 3x512 MLPs, fixed std 1.
 # ENV@cpu: tuned for a 2-core CPU with the same search and budget as nfhiql.yml's (the best trial of an Optuna
-#   study on pointmaze-medium, benchmarks/results/tuning_v0.4/). ENV@cpu-v0.4: pointmaze-medium's @cpu of
-#   0.4.2-0.4.8, the same as @cpu here (kept so that one preset name reruns the data study for both methods).
-#   ENV@cpu-v0.3: the 0.4.1 entries, with nfhiql.yml's CPU sizes.
+#   study on pointmaze-medium, benchmarks/studies/tuning/).
+# An earlier version of an entry is reproduced from its release tag (`git checkout v0.4.9`): this file holds the
+#   entries to run today.
 # ENV@main: what `sb3-nfhiql train --algo hiql` runs without --env: the @cpu entry, 20 episodes per task.
 
 default: &default
@@ -92,31 +92,3 @@ pointmaze-large-navigate-v0@cpu:
   subgoal_steps: 40
   policy_kwargs: "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(hidden=(128, 128, 128)), low_actor_kwargs=dict(hidden=(128, 128, 128)))"
 
-pointmaze-medium-navigate-v0@cpu-v0.4:
-  <<: *pointmaze-medium
-  n_timesteps: 20000
-  batch_size: 128
-  compile_losses: true
-  eval_episodes: 10
-  learning_rate: 0.000518
-  expectile: 0.75
-  high_alpha: 1.96
-  low_alpha: 0.75
-  subgoal_steps: 40
-  policy_kwargs: "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(hidden=(128, 128, 128)), low_actor_kwargs=dict(hidden=(128, 128, 128)))"
-
-pointmaze-medium-navigate-v0@cpu-v0.3:
-  <<: *pointmaze-medium
-  n_timesteps: 10000
-  batch_size: 256
-  compile_losses: true
-  eval_episodes: 10
-  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
-
-pointmaze-large-navigate-v0@cpu-v0.3:
-  <<: *pointmaze-large
-  n_timesteps: 10000
-  batch_size: 256
-  compile_losses: true
-  eval_episodes: 10
-  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"

@@ -4,14 +4,15 @@
 # from its env's entry (`<<: *pointmaze-medium`) and overrides what the preset changes. A key written in an
 # entry wins over the merged ones.
 # Reference entries: OGBench's HIQL settings (impls/agents/hiql.py) with both actors replaced by
-# conditional RealNVP flows (our defaults: 4 affine couplings of 2x256, chosen in benchmarks/RESULTS.md).
+# conditional RealNVP flows (our defaults: 4 affine couplings of 2x256, chosen in benchmarks/studies/ablations/).
 # ENV@cpu: tuned for a 2-core CPU: the best trial of an Optuna study on pointmaze-medium (20k steps;
-#   benchmarks/results/tuning_v0.4/), used untouched on pointmaze-large. On pointmaze-medium its high-level flow
-#   also has a 3x256 context encoder (0.4.9: it solves the far task 3; benchmarks/RESULTS.md); the entry without
-#   it is ENV@cpu-v0.4. ENV@cpu-v0.3: the 0.4.1 entries.
+#   benchmarks/studies/tuning/), used untouched on pointmaze-large. On pointmaze-medium its high-level flow
+#   also has a 3x256 context encoder (since 0.4.9: it solves the far task 3 more often).
+# An earlier version of an entry is reproduced from its release tag (`git checkout v0.4.9`): this file holds the
+#   entries to run today.
 # ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry cut to 3k steps and 2 evaluations.
 #   Data generation, training and the evaluations fit in 15 minutes on a 2-core CPU, and at 3k steps this entry
-#   is at its early peak: 74-80% on 3 seeds, against 45-66% at 6k, before it climbs again (benchmarks/RESULTS.md).
+#   is at its early peak: 74-80% on 3 seeds, against 45-66% at 6k, before it climbs again (benchmarks/studies/main_job/).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 
@@ -99,35 +100,6 @@ pointmaze-large-navigate-v0@cpu:
   low_alpha: 1.72
   subgoal_steps: 30
   policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128, 128), noise_std=0.0507))"
-
-pointmaze-medium-navigate-v0@cpu-v0.4:
-  <<: *pointmaze-medium
-  n_timesteps: 20000
-  batch_size: 256
-  compile_losses: true
-  eval_episodes: 10
-  learning_rate: 0.000346
-  expectile: 0.8
-  high_alpha: 0.109
-  low_alpha: 1.72
-  subgoal_steps: 30
-  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128, 128), noise_std=0.0507))"
-
-pointmaze-medium-navigate-v0@cpu-v0.3:
-  <<: *pointmaze-medium
-  n_timesteps: 10000
-  batch_size: 256
-  compile_losses: true
-  eval_episodes: 10
-  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
-
-pointmaze-large-navigate-v0@cpu-v0.3:
-  <<: *pointmaze-large
-  n_timesteps: 10000
-  batch_size: 256
-  compile_losses: true
-  eval_episodes: 10
-  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
 
 antmaze-medium-navigate-v0@authors:
   <<: *antmaze-medium

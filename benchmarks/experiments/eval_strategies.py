@@ -30,7 +30,7 @@ def mean_output(head, context, strategy=None):
 
 
 th.set_num_threads(1)
-parser = argparse.ArgumentParser()
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--seed", type=int, default=1000, help="env seed of each task's first episode (task k: + 1000 k)")
 parser.add_argument("algo"), parser.add_argument("path"), parser.add_argument("out", type=pathlib.Path)
 parser.add_argument("configs", nargs="+", metavar="HIGH:LOW:N:SPREAD[:INTERVAL]")

@@ -18,7 +18,7 @@ from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
 
 env = "pointmaze-medium-navigate-v0"
-parser = argparse.ArgumentParser()
+parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("algo"), parser.add_argument("preset")
 parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
 parser.add_argument("--steps", type=int, default=300)

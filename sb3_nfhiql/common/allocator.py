@@ -5,7 +5,7 @@ and gives freed memory at the top of the heap back to the OS once more than the 
 step at the default sizes allocates and frees ~100 MB of 12-17 MB activations, so every step touched fresh
 pages: 25,000-34,000 minor page faults per HIQL / NF-HIQL step, each a few microseconds in a VM. With the
 thresholds raised the freed blocks are reused (7-320 faults per step), and a float32 step runs 7-15% faster
-(benchmarks/RESULTS.md; `python benchmarks/ops.py --only faults` shows the effect on its own).
+(benchmarks/studies/speed/history.md; `python benchmarks/ops.py --only faults` shows the effect on its own).
 The cost: the process keeps its peak heap instead of shrinking after training, as PyTorch's CUDA caching
 allocator does on GPUs.
 """

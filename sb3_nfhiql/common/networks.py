@@ -157,7 +157,7 @@ class EnsembleMLP(nn.Module):
     input against the members' weights side by side. After it, each member runs its own ``addmm`` and affine
     ``layer_norm`` on its slice of the stack. This is torch's fastest path for every op, 9-17% faster on the CPU
     than one ``baddbmm`` per layer, which needed a LayerNorm without affine and a broadcast ``addcmul`` after it
-    (benchmarks/RESULTS.md).
+    (benchmarks/studies/speed/history.md).
 
     :param n: ensemble members
     :param in_dim: input features

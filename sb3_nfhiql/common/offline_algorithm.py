@@ -44,7 +44,7 @@ SelfOffline = TypeVar("SelfOffline", bound="OfflineGoalAlgorithm")
 # A learn() call this long compiles the losses by default, where compiling pays: compilation costs ~40 s on a
 # 2-core CPU. On the CPU it pays only for small layers, where per-operator overhead dominates (NF-HIQL at the
 # CPU sizes, 256 x 256 activations: 9% faster); at OGBench's sizes (1024 x 512) inductor's fused kernels run
-# slower than eager PyTorch's (14-28% slower steps, benchmarks/RESULTS.md).
+# slower than eager PyTorch's (14-28% slower steps, benchmarks/studies/speed/history.md).
 COMPILE_MIN_STEPS = 20_000
 # batch_size x the widest layer, in elements, up to which the CPU compiles by default.
 COMPILE_MAX_CPU_ACTIVATION = 2**17

@@ -77,7 +77,7 @@ class GoalConditionedPolicy(BasePolicy):
 
     #: ``predict(..., deterministic=True)`` on the CPU runs the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`)
     #: on views of the weights: for one observation, per-operator overhead is most of PyTorch's time
-    #: (benchmarks/RESULTS.md). Set False on an instance to predict with PyTorch.
+    #: (benchmarks/studies/speed/history.md). Set False on an instance to predict with PyTorch.
     numpy_predict: bool = True
 
     def __init__(
@@ -115,7 +115,7 @@ class GoalConditionedPolicy(BasePolicy):
         params = [p for name, p in self.named_parameters() if not name.startswith("target_")]
         kwargs = dict(self.optimizer_kwargs)
         if self.optimizer_class in (th.optim.Adam, th.optim.AdamW):
-            # One fused kernel instead of a dozen per parameter (measured in benchmarks/RESULTS.md).
+            # One fused kernel instead of a dozen per parameter (measured in benchmarks/studies/speed/history.md).
             kwargs.setdefault("fused", True)
         self.optimizer = self.optimizer_class(params, lr=lr_schedule(1), **kwargs)
 

@@ -29,6 +29,7 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
+from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget, gemm_gflops
 from sb3_nfhiql.evaluation import GoalEvalCallback
 from sb3_nfhiql.tune.engines import is_journal_path, journal_storage, require
 from sb3_nfhiql.tune.spaces import SPACES, get_space, merge_hyperparams
@@ -37,6 +38,10 @@ SAMPLERS = ("tpe", "random")
 PRUNERS = ("median", "none")
 # Offset of the env seeds of tuning evaluations: never one a reported evaluation uses (train: seed .. seed+5000).
 TUNING_SEED_OFFSET = 10_000
+# The step cap of a time-budget study without -n: the budget, not a step count, ends its trials.
+NO_STEP_CAP = 10**9
+
+
 # Errors that fail one trial, not the search: out of memory, a combination of values the model refuses.
 CAUGHT = (RuntimeError, ValueError)
 
@@ -175,7 +180,7 @@ def optimize(
     storage: str | None = None,
     study_name: str | None = None,
     sampler: str = "tpe",
-    pruner: str = "median",
+    pruner: str | None = None,
     n_jobs: int = 1,
     log_folder: str = "logs",
     conf_file: str | None = None,
@@ -191,6 +196,7 @@ def optimize(
     eval_env_kwargs: dict[str, Any] | None = None,
     verbose: int = 1,
     space: str | None = None,
+    time_budget: float | None = None,
 ) -> Any:
     """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``.
 
@@ -198,7 +204,8 @@ def optimize(
     :param env_id: goal env id, also the YAML key and, by default, the dataset name
     :param dataset: dataset path or name (default: the entry's ``dataset``, else the env's built-in dataset)
     :param n_trials: trials this process runs (each process attached to a shared study runs its own)
-    :param n_timesteps: gradient steps per trial (default: the entry's ``n_timesteps``)
+    :param n_timesteps: gradient steps per trial (default: the entry's ``n_timesteps``; with ``time_budget``, a cap,
+        by default none)
     :param eval_freq: evaluate and report every this many steps (default: the entry's ``eval_freq``, else a
         quarter of the run; <= 0: only at the end)
     :param eval_episodes: episodes per task at each evaluation (default: the entry's ``eval_episodes``, else 10)
@@ -206,7 +213,8 @@ def optimize(
         processes of one study (default: ``LOG/optuna/STUDY/journal.log``)
     :param study_name: the study (default ``ALGO-ENV``, plus ``@PRESET`` for a preset)
     :param sampler: ``"tpe"`` or ``"random"``
-    :param pruner: ``"median"`` or ``"none"``
+    :param pruner: ``"median"`` or ``"none"`` (default ``"median"``, ``"none"`` with ``time_budget``: trials then
+        reach their evaluations at different steps, which a median over steps cannot compare)
     :param n_jobs: trials run at once by this process (threads; -1: one per core)
     :param log_folder: root of the logs; the study folder is ``LOG/optuna/STUDY``
     :param conf_file: YAML hyperparameters (default ``zoo_configs/ALGO.yml``)
@@ -224,6 +232,11 @@ def optimize(
     :param verbose: 0 silent, 1 one line per finished trial
     :param space: the search ranges, ``"reference"`` or ``"cpu"`` (:data:`sb3_nfhiql.tune.spaces.SPACES`; default
         ``"cpu"`` for the ``cpu`` preset, else ``"reference"``); a study keeps the space it was started with
+    :param time_budget: minutes of training per trial, on this machine: each trial trains as many steps as fit
+        (evaluations not counted; :class:`~sb3_nfhiql.common.budget.StopTrainingOnTimeBudget`) and its objective
+        is the success of the model it has when the budget runs out. The study records the budget, the threads and
+        this machine's GEMM rate (``gemm_gflops``), and each trial its steps and training seconds: budgets are
+        comparable across machines only at the same threads per trial, scaled by the GEMM rate
     """
     from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.hyperparams import default_config_path, default_eval_episodes, default_eval_freq, read_hyperparams
@@ -234,7 +247,14 @@ def optimize(
     _check("n_trials", n_trials, isinstance(n_trials, int) and n_trials >= 1, "an integer >= 1")
     _check("n_jobs", n_jobs, isinstance(n_jobs, int) and (n_jobs >= 1 or n_jobs == -1), "an integer >= 1 or -1")
     _check("sampler", sampler, sampler in SAMPLERS, f"one of {SAMPLERS}")
+    _check("time_budget", time_budget, time_budget is None or (isinstance(time_budget, (int, float))
+                                                               and time_budget > 0), "None or minutes > 0")
+    if pruner is None:
+        pruner = "median" if time_budget is None else "none"
     _check("pruner", pruner, pruner in PRUNERS, f"one of {PRUNERS}")
+    if time_budget is not None and pruner != "none":
+        raise ValueError(f"pruner: expected 'none' with a time budget (trials reach each evaluation at a different "
+                         f"step, so a median over steps compares nothing), found {pruner!r}")
     _check("max_total_trials", max_total_trials, max_total_trials is None or max_total_trials >= 1, "None or >= 1")
     optuna = require("optuna", "sb3-nfhiql optimize")
     if threads is None and n_jobs != 1:
@@ -242,16 +262,18 @@ def optimize(
         # (an NF-HIQL step at the @cpu sizes: 48 ms with 1 thread, 960 ms with 2 beside other work on 2 cores).
         cores = os.cpu_count() or 1
         threads = max(1, cores // (cores if n_jobs == -1 else n_jobs))
-    if threads is not None:
-        import torch as th
+    import torch as th
 
+    if threads is not None:
         _check("threads", threads, threads >= 1, "an integer >= 1")
         th.set_num_threads(threads)
 
     preset = preset or "reference"
     conf = pathlib.Path(conf_file) if conf_file else default_config_path(algo)
     hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
-    n_timesteps = int(n_timesteps if n_timesteps is not None else hp.n_timesteps)
+    if n_timesteps is None:
+        n_timesteps = NO_STEP_CAP if time_budget is not None else hp.n_timesteps
+    n_timesteps = int(n_timesteps)
     _check("n_timesteps", n_timesteps, n_timesteps >= 1, "an integer >= 1")
     where = f"{conf}[{hp.entry!r}]"
     eval_freq = eval_freq if eval_freq is not None else default_eval_freq(hp.raw, n_timesteps, where)
@@ -271,6 +293,10 @@ def optimize(
     # The same parameter names with other ranges would make the sampler's history and best.yml lie.
     _check("space", space_name, started_with == space_name, f"{started_with!r}, the space study {study_name!r} "
            "was started with (or another --study-name)")
+    budget_started = study.user_attrs.get("time_budget_minutes", time_budget) if study.trials else time_budget
+    # A study's objective is success at its budget: trials of another budget would be ranked as if comparable.
+    _check("time_budget", time_budget, budget_started == time_budget,
+           f"{budget_started!r} minutes, the budget study {study_name!r} was started with (or another --study-name)")
     worker = f"{socket.gethostname()}:{os.getpid()}"
     retried = _retry_dead_trials(study, worker) if storage is None or is_journal_path(storage) else 0
     existing = len(study.trials)
@@ -281,7 +307,8 @@ def optimize(
     # What the outputs need, stored in the study so that any process attached to it can write them.
     for key, value in {"command": " ".join(sys.argv), "algo": algo, "env_id": env_id, "entry": hp.entry,
                        "base_entry": json.dumps(hp.raw, default=str), "n_timesteps": n_timesteps,
-                       "eval_episodes": eval_episodes, "space": space_name}.items():
+                       "eval_episodes": eval_episodes, "space": space_name, "time_budget_minutes": time_budget,
+                       "threads": th.get_num_threads(), "gemm_gflops": gemm_gflops()}.items():
         if key not in study.user_attrs:
             study.set_user_attr(key, value)
     if verbose:
@@ -312,15 +339,21 @@ def optimize(
             trial, env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=eval_seed,
             env_kwargs=env_kwargs, verbose=0,
         )
+        callbacks: list[Any] = [callback]
+        if time_budget is not None:
+            callbacks.append(StopTrainingOnTimeBudget(60 * time_budget, exclude=[callback]))
         try:
             model = algo_cls(hp.policy, env=None, dataset=data, seed=seed, device=device, verbose=0, **kwargs)
-            model.learn(n_timesteps, callback=callback, log_interval=log_interval)
+            model.learn(n_timesteps, callback=callbacks, log_interval=log_interval)
         except NonFiniteError as exc:  # these hyperparameters diverge: a bad result, not a broken search
             trial.set_user_attr("error", str(exc))
             raise optuna.TrialPruned(str(exc)) from exc
         except CAUGHT as exc:  # the trial fails (study.optimize catches it); its table row says why
             trial.set_user_attr("error", f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000])
             raise
+        if time_budget is not None:
+            trial.set_user_attr("steps", model.num_timesteps)
+            trial.set_user_attr("training_seconds", round(callbacks[-1].training_seconds(), 1))
         if callback.pruned:
             raise optuna.TrialPruned(f"pruned at step {model.num_timesteps}")
         if not callback.evaluations_timesteps or callback.evaluations_timesteps[-1] != model.num_timesteps:
@@ -342,6 +375,8 @@ def optimize(
         seconds = (trial.datetime_complete - trial.datetime_start).total_seconds() if trial.datetime_complete else 0.0
         params = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in trial.params.items())
         error = trial.user_attrs.get("error")
+        if "steps" in trial.user_attrs:
+            value += f" after {trial.user_attrs['steps']} steps"
         print(f"[trial {trial.number}; {count}/{total}] {trial.state.name}{value} in {seconds:.0f} s | {best} | "
               f"{params}" + (f" | {str(error).splitlines()[0][:200]}" if error else ""), flush=True)
 
@@ -411,7 +446,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--space", default=None, choices=sorted(SPACES),
                    help="search ranges (default: cpu with --preset cpu, else reference)")
     p.add_argument("--sampler", default="tpe", choices=SAMPLERS, help="Optuna sampler")
-    p.add_argument("--pruner", default="median", choices=PRUNERS, help="Optuna pruner")
+    p.add_argument("--pruner", default=None, choices=PRUNERS,
+                   help="Optuna pruner (default: median; none with --time-budget)")
+    p.add_argument("--time-budget", type=float, default=None, metavar="MINUTES",
+                   help="objective: success after MINUTES of training per trial on this machine, steps as many as fit "
+                   "(-n caps them; evaluations not counted); budgets compare across machines only at equal --threads, "
+                   "scaled by the GEMM rate the study records")
     p.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process (threads)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
@@ -437,7 +477,7 @@ def run(args: argparse.Namespace) -> Any:
         threads=args.threads, max_total_trials=args.max_total_trials, dataset_fraction=args.dataset_fraction,
         overrides=parse_overrides(args.hyperparams), device=args.device or "auto", n_eval_envs=args.n_eval_envs,
         eval_env_kwargs=parse_overrides(args.eval_env_kwargs), verbose=args.verbose,
-        space=args.space,
+        space=args.space, time_budget=args.time_budget,
     )
 
 

@@ -1,0 +1,319 @@
+"""The tables of the results record (``benchmarks/README.md``), generated from the committed study files.
+
+Each table sits in the record between ``<!-- report:NAME -->`` and ``<!-- /report:NAME -->``, and is printed here
+from the files of its study under ``benchmarks/studies/`` (``runs.jsonl``, ``summary.json``, result JSON) with the
+study's ``study.json`` (the commit, machine, seeds and command behind it). Nothing in those blocks is typed by hand:
+``tests/test_report.py`` checks that the committed record is what this script prints.
+
+    python benchmarks/report.py                 # print every table
+    python benchmarks/report.py --write         # rewrite the blocks of benchmarks/README.md and README.md
+    python benchmarks/report.py --check         # exit 1 naming each block that differs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import re
+import statistics
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+STUDIES = HERE / "studies"
+RECORD = HERE / "README.md"
+TASKS = ("1", "2", "3", "4", "5")
+NAMES = {"nfhiql": "NF-HIQL", "hiql": "HIQL", "gciql": "GCIQL", "gcbc": "GCBC", "nfgciql": "NF-GCIQL"}
+
+
+def _provenance(study: str) -> str:
+    meta = json.loads((STUDIES / study / "study.json").read_text())
+    return (f"\n*{meta['machine']}; commit `{meta['commit']}`; seeds {meta['seeds']}.* "
+            f"Reproduce: `{meta['command']}` ([{study}](studies/{study}/)).")
+
+
+def _mean_std(values: list[float]) -> str:
+    sd = statistics.stdev(values) if len(values) > 1 else 0.0
+    return f"{statistics.mean(values):.1f} ± {sd:.1f}"
+
+
+def _runs(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The latest row of each finished run of a sweep's ``runs.jsonl``."""
+    latest: dict[tuple, dict[str, Any]] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            latest[(row["algo"], row["env"], row["fraction"], row["seed"])] = row
+    return [r for r in latest.values() if r.get("status") == "ok" and r.get("success")]
+
+
+def _last_three(row: dict[str, Any]) -> tuple[float, np.ndarray]:
+    """A run's figure: the mean of its last three evaluations, overall (%) and per task."""
+    return 100 * statistics.mean(row["success"][-3:]), 100 * np.mean(row["task_success_curve"][-3:], axis=0)
+
+
+# ---- the tables ---------------------------------------------------------------------------------------------
+def main_job() -> str:
+    """``sb3-nfhiql train`` from a fresh clone, one row per seed."""
+    study = STUDIES / "main_job"
+    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
+    held = {r["seed"]: r for r in map(json.loads, (study / "heldout.jsonl").read_text().splitlines())}
+    lines = ["| seed | whole run | success | per task (1-5) | held-out episodes |", "|---|---|---|---|---|"]
+    overall, minutes = [], []
+    for seed in sorted(int(s) for s in walls):
+        final = json.loads((study / f"seed{seed}" / "summary.json").read_text())["final_eval"]
+        success = 100 * final["overall_success"]
+        per_task = "/".join(f"{100 * final['success_by_task'][t]:.0f}" for t in TASKS)
+        h = held.get(seed)
+        held_cell = f"{100 * h['overall']:.0f}" if h else "-"
+        overall.append(success)
+        minutes.append(float(walls[str(seed)]) / 60)
+        lines.append(f"| {seed} | {minutes[-1]:.1f} min | {success:.0f} | {per_task} | {held_cell} |")
+    lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min | {_mean_std(overall)} | | |")
+    return "\n".join(lines) + "\n" + _provenance("main_job")
+
+
+def learning() -> str:
+    """Success per task and method at 100% of the data (the data study's 50k-step runs)."""
+    lines = ["| data | method | success | task 1 | task 2 | task 3 | task 4 | task 5 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for regime, label in (("full1000", "1000 episodes"), ("scarce100", "100 episodes")):
+        rows = [r for r in _runs(STUDIES / "data_efficiency" / regime / "runs.jsonl") if r["fraction"] == 1.0]
+        for algo in ("nfhiql", "hiql"):
+            figures = [_last_three(r) for r in rows if r["algo"] == algo]
+            per_task = np.mean([t for _, t in figures], axis=0)
+            cells = " | ".join(f"{v:.0f}" for v in per_task)
+            lines.append(f"| {label} | {NAMES[algo]} | {_mean_std([o for o, _ in figures])} | {cells} |")
+    return "\n".join(lines) + "\n" + _provenance("data_efficiency")
+
+
+def data_question() -> str:
+    """The paper's question: how much each method loses when the data is halved, with bootstrap intervals."""
+    sys.path.insert(0, str(HERE))
+    from compare import _drop, _drop_difference, _interval
+
+    lines = ["| data (100% -> 50%) | NF-HIQL 100% / 50% | its drop | HIQL 100% / 50% | its drop | "
+             "HIQL's drop - NF-HIQL's |", "|---|---|---|---|---|---|"]
+    for regime, label in (("full1000", "1000 -> 500 episodes"), ("scarce100", "100 -> 50 episodes")):
+        rows = _runs(STUDIES / "data_efficiency" / regime / "runs.jsonl")
+        groups = {(a, f): [_last_three(r)[0] for r in sorted(rows, key=lambda r: r["seed"])
+                           if r["algo"] == a and r["fraction"] == f] for a in ("nfhiql", "hiql") for f in (1.0, 0.5)}
+        cells = []
+        for algo in ("nfhiql", "hiql"):
+            full, half = groups[algo, 1.0], groups[algo, 0.5]
+            drop = statistics.mean(full) - statistics.mean(half)
+            cells += [f"{statistics.mean(full):.1f} / {statistics.mean(half):.1f}",
+                      f"{drop:+.1f} {_interval([full, half], _drop)}"]
+        difference = (statistics.mean(groups["hiql", 1.0]) - statistics.mean(groups["hiql", 0.5])) - (
+            statistics.mean(groups["nfhiql", 1.0]) - statistics.mean(groups["nfhiql", 0.5]))
+        four = [groups["hiql", 1.0], groups["hiql", 0.5], groups["nfhiql", 1.0], groups["nfhiql", 0.5]]
+        cells.append(f"{difference:+.1f} {_interval(four, _drop_difference)}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n" + _provenance("data_efficiency")
+
+
+def speed() -> str:
+    """ms per gradient step against the step's own limit (GFLOP / the GEMM rate measured in the same round)."""
+    data = json.loads((STUDIES / "speed" / "v0.5_step_limit_cpu.json").read_text())
+    lines = ["| entry | method | threads | precision | ms per step | limit (ms) | x limit |",
+             "|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        lines.append(f"| {r['entry']} | {NAMES[r['algo']]} | {r['threads']} | {r['precision']} | "
+                     f"{r['ms_per_step']:.1f} | {r['limit_ms']:.1f} | {r['x_limit']:.2f} |")
+    ref = json.loads((STUDIES / "speed" / "v0.5_ogbench_reference.json").read_text())
+    lines += ["", "| OGBench's sizes: ours / OGBench's JAX HIQL update (median over rounds) | 1 thread | 2 threads |",
+              "|---|---|---|"]
+    ours = [r for r in ref["rows"] if r["side"] == "ours-torch"]
+    for algo, precision in dict.fromkeys((r["algo"], r["precision"]) for r in ours):
+        ratio = {r["threads"]: r["ratio_to_jax_update"]["median"] for r in ours
+                 if (r["algo"], r["precision"]) == (algo, precision)}
+        lines.append(f"| {NAMES[algo]} {precision} | {ratio.get(1, float('nan')):.2f} | "
+                     f"{ratio.get(2, float('nan')):.2f} |")
+    return "\n".join(lines) + "\n" + _provenance("speed")
+
+
+def value_reference() -> str:
+    """The value's dead-end error on task 3: ours against OGBench's JAX HIQL, same data, sizes and steps."""
+    sys.path.insert(0, str(HERE))
+    from value_reference import corner_margin
+
+    rows = []
+    for path in sorted((STUDIES / "value_reference").glob("*.jsonl")):
+        rows += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if not rows:
+        return "*Not measured yet.*\n" + _provenance("value_reference")
+    sides = [("ours", "hiql", "ours, HIQL"), ("ours", "nfhiql", "ours, NF-HIQL"),
+             ("ogbench", "hiql", "OGBench JAX HIQL"), ("ogbench-std", "hiql", "OGBench JAX HIQL, standardised inputs")]
+    steps = sorted({r["step"] for r in rows})
+    lines = ["| implementation | " + " | ".join(f"{s // 1000}k steps" for s in steps) + " |",
+             "|---|" + "---|" * len(steps)]
+    for side, algo, label in sides:
+        cells = []
+        for step in steps:
+            margins = [corner_margin(r["values"]) for r in sorted(rows, key=lambda r: r["seed"])
+                       if (r["side"], r["algo"], r["step"]) == (side, algo, step)]
+            cells.append(f"{_mean_std(margins)} (n={len(margins)})" if margins else "-")
+        if any(c != "-" for c in cells):
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n" + _provenance("value_reference")
+
+
+def time_budget() -> str:
+    """NF-HIQL and HIQL after the same minutes of training, one core each."""
+    path = STUDIES / "time_budget" / "rows.jsonl"
+    if not path.exists():
+        return "*Not measured yet.*\n" + _provenance("time_budget")
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    lines = ["| method | minutes | steps reached (per seed) | success, held out (per seed) | mean ± std | "
+             "per task (mean) |", "|---|---|---|---|---|---|"]
+    for algo in ("nfhiql", "hiql"):
+        mine = sorted((r for r in rows if r["algo"] == algo), key=lambda r: r["seed"])
+        if not mine:
+            continue
+        minutes = ", ".join(sorted({f"{r['minutes']:g}" for r in mine}))
+        steps = ", ".join(f"{r['steps']:,}" for r in mine)
+        success = [100 * r["overall"] for r in mine]
+        per_task = "/".join(f"{v:.0f}" for v in 100 * np.mean([r["per_task"] for r in mine], axis=0))
+        lines.append(f"| {NAMES[algo]} | {minutes} | {steps} | {', '.join(f'{v:.0f}' for v in success)} | "
+                     f"{_mean_std(success)} | {per_task} |")
+    return "\n".join(lines) + "\n" + _provenance("time_budget")
+
+
+def summary() -> str:
+    """The package README's one table: each question's current figure, with a link to its study."""
+    link = "[{0}](benchmarks/studies/{0}/)".format
+    cells = []
+    figures = {}
+    for regime in ("full1000", "scarce100"):
+        rows = _runs(STUDIES / "data_efficiency" / regime / "runs.jsonl")
+        for algo in ("nfhiql", "hiql"):
+            for fraction in (1.0, 0.5):
+                figures[regime, algo, fraction] = [_last_three(r)[0] for r in rows
+                                                   if r["algo"] == algo and r["fraction"] == fraction]
+    mean = statistics.mean
+    cells.append(("Success at 50k steps, 1000 episodes", "NF-HIQL ahead",
+                  f"NF-HIQL {_mean_std(figures['full1000', 'nfhiql', 1.0])}, "
+                  f"HIQL {_mean_std(figures['full1000', 'hiql', 1.0])}", link("data_efficiency")))
+    drops = {(r, a): mean(figures[r, a, 1.0]) - mean(figures[r, a, 0.5])
+             for r in ("full1000", "scarce100") for a in ("nfhiql", "hiql")}
+    cells.append(("Half the data (1000 -> 500 / 100 -> 50 episodes): the paper's claim",
+                  "neither method loses measurably at this budget",
+                  f"drops: NF-HIQL {drops['full1000', 'nfhiql']:+.1f} / {drops['scarce100', 'nfhiql']:+.1f}, "
+                  f"HIQL {drops['full1000', 'hiql']:+.1f} / {drops['scarce100', 'hiql']:+.1f} points",
+                  link("data_efficiency")))
+    budget = STUDIES / "time_budget" / "rows.jsonl"
+    if budget.exists():
+        rows = [json.loads(line) for line in budget.read_text().splitlines() if line.strip()]
+        by = {a: [100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")}
+        steps = {a: mean(r["steps"] for r in rows if r["algo"] == a) for a in by if by[a]}
+        if by["nfhiql"] and by["hiql"]:
+            ahead = "NF-HIQL" if mean(by["nfhiql"]) > mean(by["hiql"]) else "HIQL"
+            cells.append(("15 minutes of training each, one core", f"{ahead} ahead",
+                          f"NF-HIQL {_mean_std(by['nfhiql'])} ({steps['nfhiql']:,.0f} steps), "
+                          f"HIQL {_mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
+    study = STUDIES / "main_job"
+    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
+    finals = [100 * json.loads((study / f"seed{s}" / "summary.json").read_text())["final_eval"]["overall_success"]
+              for s in sorted(walls)]
+    cells.append(("The main job, `sb3-nfhiql train`", "target (>= 85%, no task at 0) not met",
+                  f"{_mean_std(finals)} in {min(map(float, walls.values())) / 60:.1f}-"
+                  f"{max(map(float, walls.values())) / 60:.1f} min", link("main_job")))
+    sys.path.insert(0, str(HERE))
+    from value_reference import corner_margin
+
+    rows = [json.loads(line) for path in sorted((STUDIES / "value_reference").glob("*.jsonl"))
+            for line in path.read_text().splitlines() if line.strip()]
+    if rows:
+        last = max(r["step"] for r in rows)
+        margin = {side: [corner_margin(r["values"]) for r in rows if r["side"] == side and r["step"] == last
+                         and r["algo"] == "hiql"] for side in ("ours", "ogbench")}
+        if margin["ours"] and margin["ogbench"]:
+            cells.append(("Task 3's dead-end corner: our bug or the method's?", "the method's: OGBench's HIQL "
+                          "learns the same value error", f"corner - better exit at {last // 1000}k steps: ours "
+                          f"{_mean_std(margin['ours'])}, OGBench {_mean_std(margin['ogbench'])}",
+                          link("value_reference")))
+    speed_rows = json.loads((STUDIES / "speed" / "v0.5_step_limit_cpu.json").read_text())["rows"]
+    nf = [r["x_limit"] for r in speed_rows if r["algo"] == "nfhiql"]
+    cells.append(("An NF-HIQL step against its arithmetic limit (`@cpu` sizes)", "1.4x at best (bf16, 1 thread)"
+                  if min(nf) < 1.5 else "above 1.5x", f"{min(nf):.2f}-{max(nf):.2f}x the limit", link("speed")))
+    lines = ["| question | answer | figure | study |", "|---|---|---|---|"]
+    lines += [f"| {q} | {a} | {f} | {s} |" for q, a, f, s in cells]
+    return "\n".join(lines)
+
+
+SECTIONS: dict[str, Callable[[], str]] = {
+    "main_job": main_job, "learning": learning, "data": data_question, "budget": time_budget,
+    "value": value_reference, "speed": speed, "summary": summary,
+}
+# Which blocks each committed file holds.
+RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "value", "speed"], HERE.parent / "README.md": ["summary"]}
+
+
+# ---- the record ---------------------------------------------------------------------------------------------
+def _block(name: str) -> re.Pattern[str]:
+    return re.compile(rf"(<!-- report:{name} -->\n)(.*?)(<!-- /report:{name} -->)", re.S)
+
+
+def _targets(record: pathlib.Path | None) -> dict[pathlib.Path, list[str]]:
+    return RECORDS if record is None else {record: list(SECTIONS)}
+
+
+def stale_blocks(record: pathlib.Path | None = None) -> list[str]:
+    """The blocks that differ from what this script prints (or are missing): every committed file's, or every
+    section's in ``record``."""
+    stale = []
+    for path, names in _targets(record).items():
+        text = path.read_text()
+        for name in names:
+            match = _block(name).search(text)
+            if match is None or match.group(2) != SECTIONS[name]() + "\n":
+                stale.append(name)
+    return stale
+
+
+def write(record: pathlib.Path | None = None) -> list[str]:
+    """Rewrite the blocks (every committed file's, or every section's in ``record``); the names that changed."""
+    changed = []
+    for path, names in _targets(record).items():
+        text = path.read_text()
+        for name in names:
+            pattern = _block(name)
+            if pattern.search(text) is None:
+                raise SystemExit(f"{path}: expected a block <!-- report:{name} --> ... <!-- /report:{name} -->, "
+                                 "found none")
+            new = pattern.sub(lambda m, body=SECTIONS[name](): m.group(1) + body + "\n" + m.group(3), text)
+            if new != text:
+                changed.append(name)
+            text = new
+        path.write_text(text)
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--write", action="store_true", help="rewrite the blocks of the record")
+    group.add_argument("--check", action="store_true", help="exit 1 when a block differs from the files")
+    parser.add_argument("--record", type=pathlib.Path, default=None,
+                        help="one file holding every block (default: benchmarks/README.md and the package README)")
+    args = parser.parse_args(argv)
+    if args.write:
+        print("rewrote:", ", ".join(write(args.record)) or "nothing (up to date)")
+    elif args.check:
+        stale = stale_blocks(args.record)
+        if stale:
+            print(f"{args.record or 'the record'}: out of date: {', '.join(stale)} "
+                  "(python benchmarks/report.py --write)", file=sys.stderr)
+            return 1
+    else:
+        for name, make in SECTIONS.items():
+            print(f"<!-- report:{name} -->\n{make()}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
