@@ -36,9 +36,9 @@ def _provenance(study: str) -> str:
             f"Reproduce: `{meta['command']}` ([{study}](studies/{study}/)).")
 
 
-def _mean_std(values: list[float]) -> str:
+def _mean_std(values: list[float], sign: str = "") -> str:
     sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return f"{statistics.mean(values):.1f} ± {sd:.1f}"
+    return f"{statistics.mean(values):{sign}.1f} ± {sd:.1f}"
 
 
 def _runs(path: pathlib.Path) -> list[dict[str, Any]]:
@@ -149,14 +149,15 @@ def value_reference() -> str:
     sides = [("ours", "hiql", "ours, HIQL"), ("ours", "nfhiql", "ours, NF-HIQL"),
              ("ogbench", "hiql", "OGBench JAX HIQL"), ("ogbench-std", "hiql", "OGBench JAX HIQL, standardised inputs")]
     steps = sorted({r["step"] for r in rows})
-    lines = ["| implementation | " + " | ".join(f"{s // 1000}k steps" for s in steps) + " |",
+    lines = ["| corner - better exit (per seed) | " + " | ".join(f"{s // 1000}k steps" for s in steps) + " |",
              "|---|" + "---|" * len(steps)]
     for side, algo, label in sides:
         cells = []
         for step in steps:
             margins = [corner_margin(r["values"]) for r in sorted(rows, key=lambda r: r["seed"])
                        if (r["side"], r["algo"], r["step"]) == (side, algo, step)]
-            cells.append(f"{_mean_std(margins)} (n={len(margins)})" if margins else "-")
+            each = ", ".join(f"{m:+.1f}" for m in margins)
+            cells.append(f"{_mean_std(margins, '+')} ({each})" if margins else "-")
         if any(c != "-" for c in cells):
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n" + _provenance("value_reference")
@@ -234,7 +235,7 @@ def summary() -> str:
         if margin["ours"] and margin["ogbench"]:
             cells.append(("Task 3's dead-end corner: our bug or the method's?", "the method's: OGBench's HIQL "
                           "learns the same value error", f"corner - better exit at {last // 1000}k steps: ours "
-                          f"{_mean_std(margin['ours'])}, OGBench {_mean_std(margin['ogbench'])}",
+                          f"{_mean_std(margin['ours'], '+')}, OGBench {_mean_std(margin['ogbench'], '+')}",
                           link("value_reference")))
     speed_rows = json.loads((STUDIES / "speed" / "v0.5_step_limit_cpu.json").read_text())["rows"]
     nf = [r["x_limit"] for r in speed_rows if r["algo"] == "nfhiql"]

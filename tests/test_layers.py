@@ -19,7 +19,8 @@ LAYERS = {
     "datasets": 2,
     "nfhiql": 3, "hiql": 3, "gciql": 3, "nfgciql": 3, "gcbc": 3,
     "evaluation": 4, "deploy": 4,
-    "algos": 5, "hyperparams": 5, "cli": 5, "cli_checks": 5, "runs": 5, "run_files": 5, "rollouts": 5, "zoo": 5, "tune": 5,
+    "algos": 5, "hyperparams": 5, "cli": 5, "cli_checks": 5, "runs": 5, "run_files": 5, "rollouts": 5, "zoo": 5,
+    "tune": 5,
     "__init__": 5, "__main__": 5,
 }
 ALGORITHMS = {name for name, layer in LAYERS.items() if layer == 3}

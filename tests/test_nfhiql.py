@@ -153,6 +153,26 @@ def test_compile_by_default_only_where_it_pays(small_point_dataset) -> None:
     assert forced._loss_fn is not None
 
 
+def test_an_eager_step_error_surfaces_once_as_itself(small_point_dataset, monkeypatch) -> None:
+    """Only a compiled step falls back to eager mode; an eager step's error is raised as it is (it used to be
+    reported as a compiler failure and retried until RecursionError)."""
+    model = small_model(small_point_dataset, compile_losses=False)
+    calls = []
+
+    def broken(batch):
+        calls.append(1)
+        raise ValueError("a real error in the losses")
+
+    monkeypatch.setattr(model, "compute_losses", broken)
+    with pytest.raises(ValueError, match="a real error in the losses"):
+        model.learn(3)
+    assert len(calls) == 1
+    model._loss_fn = broken  # a "compiled" step that fails falls back to eager, which then fails as itself
+    with pytest.warns(UserWarning, match="torch.compile of the losses failed"), pytest.raises(ValueError):
+        model._train_step()
+    assert len(calls) == 3 and model._loss_fn is None
+
+
 def test_get_and_set_parameters(small_point_dataset) -> None:
     trained = small_model(small_point_dataset).learn(20)
     fresh = small_model(small_point_dataset, seed=3)

@@ -138,6 +138,20 @@ def test_safe_load_keeps_every_attribute(saved, tmp_path) -> None:
     assert type(safe.policy) is type(pickled.policy)
 
 
+def test_a_zip_does_not_choose_where_learn_writes_or_how_many_workers_it_starts(tmp_path) -> None:
+    """The writer's data cache, worker count and TensorBoard folder stay with the writer; what the caller gives
+    to load is used."""
+    model = small_model(point_dataset(num_episodes=4))
+    model.dataset_kwargs = {"cache_dir": "/somewhere/else", "n_workers": 512, "fraction": 0.5}
+    model.tensorboard_log = "/somewhere/else/tb"
+    model.save(tmp_path / "m.zip")
+    loaded = NFHIQL.load(tmp_path / "m.zip")
+    assert loaded.dataset_kwargs == {"fraction": 0.5} and loaded.tensorboard_log is None
+    mine = {"cache_dir": str(tmp_path / "cache"), "n_workers": 2}
+    chosen = NFHIQL.load(tmp_path / "m.zip", dataset_kwargs=mine, tensorboard_log=str(tmp_path / "tb"))
+    assert chosen.dataset_kwargs == mine and chosen.tensorboard_log == str(tmp_path / "tb")
+
+
 def test_callable_schedule_needs_custom_objects(tmp_path) -> None:
     model = small_model(point_dataset(num_episodes=4), learning_rate=lambda progress: 1e-3 * progress)
     model.save(tmp_path / "m.zip")

@@ -443,3 +443,18 @@ def test_a_sweep_runs_log_can_be_followed_while_it_trains(tiny, tmp_path, monkey
     row = run_one(spec)
     assert row["status"] == "failed" and "stop here" in row["error"]
     assert "| n_updates | 2500 |" in seen[0]  # on disk at once, not when a block of output fills
+
+
+def test_trial_errors_are_written_as_text_not_formulas(tmp_path) -> None:
+    """A trial's error quotes user input; a spreadsheet would run a cell starting with '=' as a formula."""
+    from sb3_nfhiql.tune.report import write_trials
+
+    study = optuna.create_study(direction="maximize")
+    trial = study.ask()
+    trial.set_user_attr("error", '=HYPERLINK("http://x.invalid","click")')
+    study.tell(trial, state=optuna.trial.TrialState.FAIL)
+    csv_path, _ = write_trials(study, tmp_path)
+    import csv
+
+    (row,) = list(csv.DictReader(csv_path.open()))
+    assert row["error"] == "'" + '=HYPERLINK("http://x.invalid","click")'

@@ -14,6 +14,7 @@ import json
 import pathlib
 import sys
 import time
+import types
 
 import torch as th
 from stable_baselines3.common.utils import polyak_update
@@ -23,10 +24,25 @@ from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget
 from sb3_nfhiql.common.precision import training_autocast
 from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
-from sb3_nfhiql.nfhiql.losses import hiql_passes, value_loss
+from sb3_nfhiql.nfhiql.losses import value_loss
 
 th.set_num_threads(1)
 ENV = "pointmaze-medium-navigate-v0"
+
+
+def value_passes(p, batch):
+    """The three value evaluations ``value_loss`` reads, as ``hiql_passes`` computes them, and nothing of the
+    actors' (a third of a full pass's value work)."""
+    s, s_next = p.scale_obs(batch.observations), p.scale_obs(batch.next_observations)
+    g = p.scale_goal(batch.value_goals)
+    rep = p.goal_rep(s, g)
+    v = p.values(s, rep)
+    with th.no_grad():
+        rep_next = p.goal_rep(s_next, g)
+        target_v, target_next_v = p.values(th.cat([s, s_next]), th.cat([rep.detach(), rep_next]), target=True).chunk(
+            2, dim=-1)
+    return types.SimpleNamespace(v=v, target_v=target_v, target_next_v=target_next_v)
+
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("seed", type=int)
 parser.add_argument("warmup", type=int, help="value-only steps before the joint training")
@@ -54,7 +70,7 @@ policy.set_training_mode(True)
 for _ in range(args.warmup):
     batch = model.sampler.sample(model.batch_size)
     with training_autocast(model.precision, model.device):
-        loss, _ = value_loss(hiql_passes(policy, batch), batch, model.discount, model.expectile)
+        loss, _ = value_loss(value_passes(policy, batch), batch, model.discount, model.expectile)
     model._clip_and_step(loss)
     for online, target in model.target_networks():
         polyak_update(list(online.parameters()), list(target.parameters()), model.tau)

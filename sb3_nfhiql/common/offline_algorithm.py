@@ -290,12 +290,15 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             # A callback's predict() (evaluation) switches to eval mode; training-only behaviour (the flows'
             # target noise) must come back for the next step.
             self.policy.set_training_mode(True)
-        loss_fn = self._loss_fn or self.compute_losses
+        compiled = self._loss_fn is not None
+        loss_fn = self._loss_fn if compiled else self.compute_losses
         try:
             with training_autocast(self.precision, self.device):
                 loss, info = loss_fn(self.sampler.sample(self.batch_size))
         except Exception as e:  # noqa: BLE001 - a compiler failure must not end a run
-            if loss_fn is self.compute_losses:
+            # An eager step's error is the error itself. (`loss_fn is self.compute_losses` was never true: each
+            # attribute access makes a new bound method, so every error was retried until RecursionError.)
+            if not compiled:
                 raise
             warnings.warn(f"torch.compile of the losses failed ({type(e).__name__}: {e}); continuing in eager mode")
             self._loss_fn = None
@@ -491,5 +494,6 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         if manifest is None:  # unpickled: the class the zip named is only known now
             save_util.check_policy_class(cls, model, label)
         model.package_version = __version__  # its networks loaded into this version's: a re-save is this version's
+        save_util.forget_machine_local(model, kwargs)
         model._restore_rng()  # when the dataset came in through kwargs, the sampler exists already
         return model

@@ -4,8 +4,8 @@ SB3 or SciPy (where SciPy is there, its ``ndtr`` computes the exact GELU in one 
 
 A spec is JSON-able data plus named arrays, written by the layers themselves (each layer's ``export``, next to its
 ``forward``). The runtime resolves a spec into tuples of arrays once, at load, so that a call does arithmetic and
-nothing else; the arithmetic is the one measured in benchmarks/studies/speed/history.md (in place wherever an array is the
-runtime's own, the reversal as a view, LU mixing folded into one matrix).
+nothing else; the arithmetic is the one measured in benchmarks/studies/speed/history.md (in place wherever an array
+is the runtime's own, the reversal as a view, LU mixing folded into one matrix).
 
 Spec of a policy (format 3; formats 1 and 2 stated no contexts and get those of the package's policies)::
 

@@ -357,3 +357,24 @@ def check_policy_class(cls: type, model: Any, label: str) -> None:
             f"path {label!r}: expected a policy of {cls.__name__} ({', '.join(c.__name__ for c in expected)}), "
             f"found {type(model.policy).__name__}; load the file with the algorithm that wrote it"
         )
+
+
+#: ``dataset_kwargs`` that describe the machine a model was trained on, dropped when a zip is loaded.
+MACHINE_LOCAL_DATASET_KWARGS = ("cache_dir", "n_workers")
+
+
+def forget_machine_local(model: Any, given: dict[str, Any]) -> None:
+    """Drop what a loaded zip says about its writer's machine: where it kept files and how many processes it ran
+    are not the reader's to inherit, or a zip would choose where ``learn()`` writes (the data cache, TensorBoard)
+    and how many workers it starts. Values the caller gave to ``load`` (``tensorboard_log=``,
+    ``dataset_kwargs=``) stay.
+
+    :param model: the loaded model
+    :param given: the keyword arguments of ``load``
+    """
+    kept = given.get("dataset_kwargs") or {}
+    for key in MACHINE_LOCAL_DATASET_KWARGS:
+        if key not in kept:
+            model.dataset_kwargs.pop(key, None)
+    if "tensorboard_log" not in given:
+        model.tensorboard_log = None

@@ -51,6 +51,14 @@ def trial_rows(study: Any) -> list[dict[str, Any]]:
     return rows
 
 
+def _cell(value: Any) -> Any:
+    """A CSV cell a spreadsheet shows as text: one starting with ``= + - @`` (or a tab / carriage return) would be
+    a formula, and a trial's error text quotes user input, so it gets a leading apostrophe (OWASP's advice)."""
+    if isinstance(value, str) and value[:1] in ("=", "+", "-", "@", "\t", "\r"):
+        return "'" + value
+    return value
+
+
 def write_trials(study: Any, folder: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
     """``trials.csv`` and ``trials.md`` in ``folder``.
 
@@ -66,7 +74,7 @@ def write_trials(study: Any, folder: pathlib.Path) -> tuple[pathlib.Path, pathli
     with open(csv_path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows([{k: _cell(v) for k, v in row.items()} for row in rows])
     header = [c.removeprefix("param:") for c in columns]
     lines = [f"Study `{study.study_name}`: {len(rows)} trials, objective = OGBench success rate (higher is better)", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
