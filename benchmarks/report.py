@@ -181,6 +181,13 @@ def time_budget() -> str:
         per_task = "/".join(f"{v:.0f}" for v in 100 * np.mean([r["per_task"] for r in mine], axis=0))
         lines.append(f"| {NAMES[algo]} | {minutes} | {steps} | {', '.join(f'{v:.0f}' for v in success)} | "
                      f"{_mean_std(success)} | {per_task} |")
+    groups = [[100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")]
+    if all(groups):
+        sys.path.insert(0, str(HERE))
+        from compare import _drop, _interval
+
+        gap = statistics.mean(groups[0]) - statistics.mean(groups[1])
+        lines.append(f"\nNF-HIQL - HIQL: {gap:+.1f} points {_interval(groups, _drop)} (bootstrap 95% over seeds).")
     return "\n".join(lines) + "\n" + _provenance("time_budget")
 
 
