@@ -82,6 +82,13 @@ def local_ray():
 
 
 # ---- spaces ------------------------------------------------------------------------------------------------
+def test_every_registered_algorithm_has_a_search_space() -> None:
+    """optimize refuses an algorithm without one at run time: a new algorithm must bring its space."""
+    from sb3_nfhiql.algos import ALGO_PATHS
+
+    assert sorted(SAMPLERS) == sorted(ALGO_PATHS)
+
+
 @pytest.mark.parametrize("algo", sorted(SAMPLERS))
 def test_every_space_builds_its_algorithm(algo, small_point_dataset) -> None:
     trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1)).ask()

@@ -2,8 +2,9 @@
 
     python benchmarks/studies/time_budget/evaluate.py RUNS_FOLDER ROWS.jsonl [--episodes 20] [--env-seed 1000]
 
-A run folder holds ``budget.json`` and ``model_final.zip`` (``train_cpu_preset.py --minutes``); its row carries
-the budget, the steps reached, the GEMM rate, and the success overall and per task (deterministic actions, task k
+A run folder holds ``model_final.zip`` and ``budget.json`` (``train_cpu_preset.py --minutes``) or ``run.json``
+(``value_warmup.py``); its row carries what that file says (the budget, the steps reached, the GEMM rate, ...),
+and the success overall and per task (deterministic actions, task k
 from env seed ``--env-seed + 1000 k``, as ``enjoy --seed`` evaluates). Runs already in ROWS are skipped.
 """
 
@@ -25,15 +26,16 @@ parser.add_argument("--env-seed", type=int, default=1000)
 args = parser.parse_args()
 th.set_num_threads(1)
 done = {json.loads(line)["run"] for line in args.rows.read_text().splitlines()} if args.rows.exists() else set()
-for budget_file in sorted(args.runs.glob("*/budget.json")):
-    run = budget_file.parent
-    if run.name in done or not (run / "model_final.zip").exists():
+for final in sorted(args.runs.glob("*/model_final.zip")):
+    run = final.parent
+    meta = next((run / name for name in ("budget.json", "run.json") if (run / name).exists()), None)
+    if run.name in done or meta is None:
         continue
     algo, seed = re.match(r"([a-z]+)_s(\d+)", run.name).groups()
     model = get_algo(algo).load(run / "model_final.zip", device="cpu")
     result = evaluate_goal_reaching(model, "pointmaze-medium-navigate-v0", episodes_per_task=args.episodes,
                                     n_envs=10, seed=args.env_seed)
-    row = {"run": run.name, "algo": algo, "seed": int(seed), **json.loads(budget_file.read_text()),
+    row = {"run": run.name, "algo": algo, "seed": int(seed), **json.loads(meta.read_text()),
            "env_seed": args.env_seed, "overall": result.overall_success,
            "per_task": [float(x) for x in result.task_success_rates]}
     print(row, flush=True)
