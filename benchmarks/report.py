@@ -57,11 +57,10 @@ def _last_three(row: dict[str, Any]) -> tuple[float, np.ndarray]:
 
 
 # ---- the tables ---------------------------------------------------------------------------------------------
-def main_job() -> str:
-    """``sb3-nfhiql train`` from a fresh clone, one row per seed."""
-    study = STUDIES / "main_job"
+def _main_job_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
     walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
-    held = {r["seed"]: r for r in map(json.loads, (study / "heldout.jsonl").read_text().splitlines())}
+    held_file = study / "heldout.jsonl"
+    held = {r["seed"]: r for r in map(json.loads, held_file.read_text().splitlines())} if held_file.exists() else {}
     lines = ["| seed | whole run | success | per task (1-5) | held-out episodes |", "|---|---|---|---|---|"]
     overall, minutes = [], []
     for seed in sorted(int(s) for s in walls):
@@ -74,7 +73,16 @@ def main_job() -> str:
         minutes.append(float(walls[str(seed)]) / 60)
         lines.append(f"| {seed} | {minutes[-1]:.1f} min | {success:.0f} | {per_task} | {held_cell} |")
     lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min | {_mean_std(overall)} | | |")
-    return "\n".join(lines) + "\n" + _provenance("main_job")
+    return lines, overall
+
+
+def main_job() -> str:
+    """``sb3-nfhiql train`` from a fresh clone, one row per seed: as published, then re-run with today's code."""
+    published, _ = _main_job_table(STUDIES / "main_job")
+    rerun, _ = _main_job_table(STUDIES / "main_job" / "v0.6.0")
+    return ("**As published (0.4.8-0.4.9 code), fresh data cache:**\n\n" + "\n".join(published) + "\n"
+            + _provenance("main_job") + "\n\n**The same command with 0.6.0's code (data cached, so ~1 min less):**\n\n"
+            + "\n".join(rerun) + "\n" + _provenance("main_job/v0.6.0"))
 
 
 def learning() -> str:
@@ -223,13 +231,11 @@ def summary() -> str:
             cells.append(("15 minutes of training each, one core", f"{ahead} ahead",
                           f"NF-HIQL {_mean_std(by['nfhiql'])} ({steps['nfhiql']:,.0f} steps), "
                           f"HIQL {_mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
-    study = STUDIES / "main_job"
-    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
-    finals = [100 * json.loads((study / f"seed{s}" / "summary.json").read_text())["final_eval"]["overall_success"]
-              for s in sorted(walls)]
-    cells.append(("The main job, `sb3-nfhiql train`", "target (>= 85%, no task at 0) not met",
-                  f"{_mean_std(finals)} in {min(map(float, walls.values())) / 60:.1f}-"
-                  f"{max(map(float, walls.values())) / 60:.1f} min", link("main_job")))
+    _, published = _main_job_table(STUDIES / "main_job")
+    _, today = _main_job_table(STUDIES / "main_job" / "v0.6.0")
+    cells.append(("The main job, `sb3-nfhiql train` (under 8 minutes)", "target (>= 85%, no task at 0) not met",
+                  f"{_mean_std(today)} with 0.6.0's code ({_mean_std(published)} as published with 0.4.9's)",
+                  link("main_job")))
     sys.path.insert(0, str(HERE))
     from value_reference import corner_margin
 
