@@ -20,12 +20,10 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import sys
 import time
-import traceback
 from typing import Any
 
-from ogbench_worker import load_hiql, pin_cpus, send
+from ogbench_worker import load_hiql, pin_cpus, run_protocol, send
 
 
 def transitions(path: pathlib.Path) -> dict[str, Any]:
@@ -99,14 +97,7 @@ def main() -> None:
                         help="standardise observations (and the points and goal) by the dataset's mean and std")
     parser.add_argument("--threads", type=int, default=1, help="CPUs to pin this process to")
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    out, sys.stdout = sys.stdout, sys.stderr  # stray prints must not break the protocol
-    try:
-        train(args, out)
-    except Exception as exc:  # report it where the parent reads, then fail
-        traceback.print_exc()
-        send(out, event="error", message=f"{type(exc).__name__}: {exc}")
-        sys.exit(1)
+    run_protocol(train, parser.parse_args())
 
 
 if __name__ == "__main__":

@@ -128,6 +128,18 @@ def send(out: TextIO, **message: Any) -> None:
     out.flush()
 
 
+def run_protocol(work: Callable[[argparse.Namespace, TextIO], None], args: argparse.Namespace) -> None:
+    """``work(args, out)`` with the protocol's stream as ``out`` and stdout sent to stderr (a stray print must not
+    break the protocol); an exception is reported as an ``error`` message where the parent reads, then exit 1."""
+    out, sys.stdout = sys.stdout, sys.stderr
+    try:
+        work(args, out)
+    except Exception as exc:
+        traceback.print_exc()
+        send(out, event="error", message=f"{type(exc).__name__}: {exc}")
+        sys.exit(1)
+
+
 def serve(args: argparse.Namespace, out: TextIO) -> None:
     cpus = pin_cpus(args.threads)
     import jax
@@ -170,14 +182,7 @@ def main() -> None:
     parser.add_argument("--obs-dim", type=int, default=29)
     parser.add_argument("--act-dim", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    out, sys.stdout = sys.stdout, sys.stderr  # stray prints must not break the protocol
-    try:
-        serve(args, out)
-    except Exception as exc:  # report it where the parent reads, then fail
-        traceback.print_exc()
-        send(out, event="error", message=f"{type(exc).__name__}: {exc}")
-        sys.exit(1)
+    run_protocol(serve, parser.parse_args())
 
 
 if __name__ == "__main__":

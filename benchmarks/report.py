@@ -24,6 +24,12 @@ from typing import Any
 import numpy as np
 
 HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests import this module
+
+from value_reference import corner_margin  # noqa: E402
+
+from compare import _drop, _drop_difference, _interval  # noqa: E402
+
 STUDIES = HERE / "studies"
 RECORD = HERE / "README.md"
 TASKS = ("1", "2", "3", "4", "5")
@@ -49,6 +55,25 @@ def _runs(path: pathlib.Path) -> list[dict[str, Any]]:
             row = json.loads(line)
             latest[(row["algo"], row["env"], row["fraction"], row["seed"])] = row
     return [r for r in latest.values() if r.get("status") == "ok" and r.get("success")]
+
+
+def _jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+
+
+def _budget_rows() -> list[dict[str, Any]]:
+    return _jsonl(STUDIES / "time_budget" / "rows.jsonl")
+
+
+def _value_rows() -> list[dict[str, Any]]:
+    return [r for path in sorted((STUDIES / "value_reference").glob("*.jsonl")) for r in _jsonl(path)]
+
+
+def _data_figures(regime: str) -> dict[tuple[str, float], list[float]]:
+    """``(algo, fraction) -> each seed's figure`` (in seed order) of one regime of the data study."""
+    rows = sorted(_runs(STUDIES / "data_efficiency" / regime / "runs.jsonl"), key=lambda r: r["seed"])
+    return {(a, f): [_last_three(r)[0] for r in rows if r["algo"] == a and r["fraction"] == f]
+            for a in ("nfhiql", "hiql") for f in (1.0, 0.5)}
 
 
 def _last_three(row: dict[str, Any]) -> tuple[float, np.ndarray]:
@@ -101,15 +126,10 @@ def learning() -> str:
 
 def data_question() -> str:
     """The paper's question: how much each method loses when the data is halved, with bootstrap intervals."""
-    sys.path.insert(0, str(HERE))
-    from compare import _drop, _drop_difference, _interval
-
     lines = ["| data (100% -> 50%) | NF-HIQL 100% / 50% | its drop | HIQL 100% / 50% | its drop | "
              "HIQL's drop - NF-HIQL's |", "|---|---|---|---|---|---|"]
     for regime, label in (("full1000", "1000 -> 500 episodes"), ("scarce100", "100 -> 50 episodes")):
-        rows = _runs(STUDIES / "data_efficiency" / regime / "runs.jsonl")
-        groups = {(a, f): [_last_three(r)[0] for r in sorted(rows, key=lambda r: r["seed"])
-                           if r["algo"] == a and r["fraction"] == f] for a in ("nfhiql", "hiql") for f in (1.0, 0.5)}
+        groups = _data_figures(regime)
         cells = []
         for algo in ("nfhiql", "hiql"):
             full, half = groups[algo, 1.0], groups[algo, 0.5]
@@ -146,12 +166,7 @@ def speed() -> str:
 
 def value_reference() -> str:
     """The value's dead-end error on task 3: ours against OGBench's JAX HIQL, same data, sizes and steps."""
-    sys.path.insert(0, str(HERE))
-    from value_reference import corner_margin
-
-    rows = []
-    for path in sorted((STUDIES / "value_reference").glob("*.jsonl")):
-        rows += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    rows = _value_rows()
     if not rows:
         return "*Not measured yet.*\n" + _provenance("value_reference")
     sides = [("ours", "hiql", "ours, HIQL"), ("ours", "nfhiql", "ours, NF-HIQL"),
@@ -173,10 +188,9 @@ def value_reference() -> str:
 
 def time_budget() -> str:
     """NF-HIQL and HIQL after the same minutes of training, one core each."""
-    path = STUDIES / "time_budget" / "rows.jsonl"
-    if not path.exists():
+    rows = _budget_rows()
+    if not rows:
         return "*Not measured yet.*\n" + _provenance("time_budget")
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     lines = ["| method | minutes | steps reached (per seed) | success, held out (per seed) | mean ± std | "
              "per task (mean) |", "|---|---|---|---|---|---|"]
     for algo in ("nfhiql", "hiql"):
@@ -191,9 +205,6 @@ def time_budget() -> str:
                      f"{_mean_std(success)} | {per_task} |")
     groups = [[100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")]
     if all(groups):
-        sys.path.insert(0, str(HERE))
-        from compare import _drop, _interval
-
         gap = statistics.mean(groups[0]) - statistics.mean(groups[1])
         lines.append(f"\nNF-HIQL - HIQL: {gap:+.1f} points {_interval(groups, _drop)} (bootstrap 95% over seeds).")
     return "\n".join(lines) + "\n" + _provenance("time_budget")
@@ -203,13 +214,8 @@ def summary() -> str:
     """The package README's one table: each question's current figure, with a link to its study."""
     link = "[{0}](benchmarks/studies/{0}/)".format
     cells = []
-    figures = {}
-    for regime in ("full1000", "scarce100"):
-        rows = _runs(STUDIES / "data_efficiency" / regime / "runs.jsonl")
-        for algo in ("nfhiql", "hiql"):
-            for fraction in (1.0, 0.5):
-                figures[regime, algo, fraction] = [_last_three(r)[0] for r in rows
-                                                   if r["algo"] == algo and r["fraction"] == fraction]
+    figures = {(regime, *key): values for regime in ("full1000", "scarce100")
+               for key, values in _data_figures(regime).items()}
     mean = statistics.mean
     cells.append(("Success at 50k steps, 1000 episodes", "NF-HIQL ahead",
                   f"NF-HIQL {_mean_std(figures['full1000', 'nfhiql', 1.0])}, "
@@ -221,9 +227,8 @@ def summary() -> str:
                   f"drops: NF-HIQL {drops['full1000', 'nfhiql']:+.1f} / {drops['scarce100', 'nfhiql']:+.1f}, "
                   f"HIQL {drops['full1000', 'hiql']:+.1f} / {drops['scarce100', 'hiql']:+.1f} points",
                   link("data_efficiency")))
-    budget = STUDIES / "time_budget" / "rows.jsonl"
-    if budget.exists():
-        rows = [json.loads(line) for line in budget.read_text().splitlines() if line.strip()]
+    rows = _budget_rows()
+    if rows:
         by = {a: [100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")}
         steps = {a: mean(r["steps"] for r in rows if r["algo"] == a) for a in by if by[a]}
         if by["nfhiql"] and by["hiql"]:
@@ -236,11 +241,7 @@ def summary() -> str:
     cells.append(("The main job, `sb3-nfhiql train` (under 8 minutes)", "target (>= 85%, no task at 0) not met",
                   f"{_mean_std(today)} with 0.6.0's code ({_mean_std(published)} as published with 0.4.9's)",
                   link("main_job")))
-    sys.path.insert(0, str(HERE))
-    from value_reference import corner_margin
-
-    rows = [json.loads(line) for path in sorted((STUDIES / "value_reference").glob("*.jsonl"))
-            for line in path.read_text().splitlines() if line.strip()]
+    rows = _value_rows()
     if rows:
         last = max(r["step"] for r in rows)
         margin = {side: [corner_margin(r["values"]) for r in rows if r["side"] == side and r["step"] == last

@@ -40,6 +40,8 @@ import sys
 import tempfile
 from typing import Any
 
+from ogbench_worker import PREFIX
+
 from ogbench_reference import resolve_impls, venv_python, worker_env
 
 ENV = "pointmaze-medium-navigate-v0"
@@ -141,9 +143,9 @@ def train_ogbench(side: str, seed: int, args: argparse.Namespace) -> list[dict[s
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=err, text=True, env=worker_env(1))
         assert proc.stdout is not None
         for line in proc.stdout:
-            if not line.startswith("OGB "):
+            if not line.startswith(PREFIX):
                 continue
-            msg = json.loads(line[4:])
+            msg = json.loads(line[len(PREFIX):])
             if msg["event"] == "error":
                 err.seek(0)
                 raise SystemExit(f"the JAX worker failed: {msg['message']}\n{err.read()[-3000:]}")

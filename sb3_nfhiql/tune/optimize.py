@@ -305,10 +305,13 @@ def optimize(
         sampler_seed += os.getpid()
     study.sampler = _make_sampler(sampler, sampler_seed)
     # What the outputs need, stored in the study so that any process attached to it can write them.
-    for key, value in {"command": " ".join(sys.argv), "algo": algo, "env_id": env_id, "entry": hp.entry,
-                       "base_entry": json.dumps(hp.raw, default=str), "n_timesteps": n_timesteps,
-                       "eval_episodes": eval_episodes, "space": space_name, "time_budget_minutes": time_budget,
-                       "threads": th.get_num_threads(), "gemm_gflops": gemm_gflops()}.items():
+    attrs = {"command": " ".join(sys.argv), "algo": algo, "env_id": env_id, "entry": hp.entry,
+             "base_entry": json.dumps(hp.raw, default=str), "n_timesteps": n_timesteps,
+             "eval_episodes": eval_episodes, "space": space_name, "time_budget_minutes": time_budget,
+             "threads": th.get_num_threads()}
+    if "gemm_gflops" not in study.user_attrs:  # measured once per study, not at every resume
+        attrs["gemm_gflops"] = gemm_gflops()
+    for key, value in attrs.items():
         if key not in study.user_attrs:
             study.set_user_attr(key, value)
     if verbose:
