@@ -334,7 +334,7 @@ def test_refuses_a_dataset_that_does_not_fit_the_env(name, small_point_dataset) 
 
 @pytest.mark.parametrize("name", ALGOS)
 def test_refuses_bad_batch_size_and_timesteps(name, small_point_dataset) -> None:
-    with pytest.raises(ValueError, match="batch_size: expected an integer >= 1, found 0"):
+    with pytest.raises(ValueError, match=r"batch_size: expected an integer in \[1, 16777216\], found 0"):
         build(name, small_point_dataset, batch_size=0)
     model = build(name, small_point_dataset)
     with pytest.raises(ValueError, match="total_timesteps: expected an integer >= 0, found -1"):

@@ -297,3 +297,42 @@ def test_minari_episode_linking_to_another_file_is_refused(dataset, tmp_path, no
     with pytest.raises(DatasetError, match=r"episode 0: dataset field 'observations': expected data of this file, "
                                            r"found an external link"):
         load_dataset(directory)
+
+
+def _with_spaces(directory: Path, observation_space: dict) -> Path:
+    """A Minari folder whose metadata states its spaces (so that minari, when installed, would read it)."""
+    path = directory / "data" / "metadata.json"
+    metadata = json.loads(path.read_text())
+    box = {"type": "Box", "dtype": "float32", "shape": [2], "low": [-1.0, -1.0], "high": [1.0, 1.0]}
+    metadata.update(observation_space=json.dumps(observation_space), action_space=json.dumps(box))
+    path.write_text(json.dumps(metadata))
+    return directory
+
+
+@pytest.mark.parametrize(("space", "message"), [
+    ({"type": "Dict", "subspaces": {"pixels": {"type": "Box", "dtype": "uint8", "shape": [64, 64, 3]}}},
+     r"at pixels, found a Box of shape \[64, 64, 3\]; image observations are not supported"),
+    ({"type": "Discrete", "n": 4}, "at the top, found a 'Discrete' space"),
+    ({"type": "Box", "dtype": "float32", "shape": [10**6]}, "at most 100000 observation columns"),
+])
+def test_minari_image_observations_are_refused_before_any_read(dataset, tmp_path, space, message) -> None:
+    """An image space is refused from metadata.json alone: nothing of main_data.hdf5 is read (it would be read
+    whole, gigabytes from a small well-compressed file, before the conversion refused it)."""
+    directory = _with_spaces(write_minari_dir(dataset, tmp_path / "ds"), space)
+    (directory / "data" / "main_data.hdf5").write_bytes(b"never read")  # a read would fail differently
+    with pytest.raises(DatasetError, match=rf"metadata.json: observation_space: expected .*{message}"):
+        load_dataset(directory)
+
+
+def test_minari_folder_read_by_minari_gets_the_hdf5_checks_first(dataset, tmp_path) -> None:
+    """minari checks nothing it reads: a folder it would read (spaces stated) gets our HDF5 checks before."""
+    pytest.importorskip("minari")
+    box = {"type": "Box", "dtype": "float32", "shape": [dataset.obs_dim], "low": [-1.0] * dataset.obs_dim,
+           "high": [1.0] * dataset.obs_dim}
+    directory = _with_spaces(write_minari_dir(dataset, tmp_path / "ds"), box)
+    with h5py.File(directory / "data" / "main_data.hdf5", "a") as f:
+        del f["episode_0/observations"]
+        f.create_dataset("episode_0/observations", shape=(10**9, dataset.obs_dim), dtype="f4")
+    assert (directory / "data" / "main_data.hdf5").stat().st_size < 100_000
+    with pytest.raises(DatasetError, match=r"episode 0: dataset field 'observations': .*declared but never written"):
+        load_dataset(directory)

@@ -97,7 +97,7 @@ ROWS = [
     Row("unknown-yaml-key", (*TRAIN, "-params", "bacth_size:32"), "bacth_size", slow=True),
     Row("params-without-colon", (*TRAIN, "-params", "batch_size"), "-params: expected key:value", slow=True),
     Row("code-in-policy-kwargs", (*TRAIN, "-params", "policy_kwargs:__import__('os')"), "__import__", slow=True),
-    Row("bad-hyperparameter-value", (*TRAIN, "-params", "batch_size:0"), "batch_size: expected an integer >= 1"),
+    Row("bad-hyperparameter-value", (*TRAIN, "-params", "batch_size:0"), "batch_size: expected an integer in [1, "),
     Row("sb3-assert-on-value", (*TRAIN, "-params", "learning_rate:abc"), "learning rate schedule", slow=True),
     Row("zero-timesteps", (*TRAIN, "-n", "0"), "-n/--n-timesteps: expected an integer >= 1, found 0"),
     Row("not-an-int", (*TRAIN, "-n", "abc"), "invalid int value: 'abc'"),

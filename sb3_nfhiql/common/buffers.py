@@ -15,6 +15,10 @@ import numpy as np
 import torch as th
 
 from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.utils import check_open_unit, is_real
+
+#: no episode of a supported dataset is longer: a subgoal further ahead is a typo (or a hostile file)
+MAX_SUBGOAL_STEPS = 100_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,11 +47,10 @@ class GoalSampling:
     actor_geom_sample: bool = False
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.discount < 1.0:
-            raise ValueError(f"discount: expected a value in (0, 1), found {self.discount}")
+        check_open_unit(discount=self.discount)
         for prefix in ("value", "actor"):
             probs = [getattr(self, f"{prefix}_p_{kind}goal") for kind in ("cur", "traj", "random")]
-            if any(p < 0 for p in probs) or not math.isclose(sum(probs), 1.0, abs_tol=1e-6):
+            if not all(is_real(p) and p >= 0 for p in probs) or not math.isclose(sum(probs), 1.0, abs_tol=1e-6):
                 raise ValueError(
                     f"{prefix}_p_curgoal + {prefix}_p_trajgoal + {prefix}_p_randomgoal: expected non-negative "
                     f"values summing to 1, found {probs} (sum {sum(probs):.6g})"
@@ -65,8 +68,13 @@ class HierarchicalGoalSampling(GoalSampling):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not (isinstance(self.subgoal_steps, (int, np.integer)) and self.subgoal_steps >= 1):
-            raise ValueError(f"subgoal_steps: expected an integer >= 1, found {self.subgoal_steps!r}")
+        if not (
+            isinstance(self.subgoal_steps, (int, np.integer)) and not isinstance(self.subgoal_steps, bool)
+            and 1 <= self.subgoal_steps <= MAX_SUBGOAL_STEPS
+        ):
+            raise ValueError(
+                f"subgoal_steps: expected an integer in [1, {MAX_SUBGOAL_STEPS}], found {self.subgoal_steps!r}"
+            )
 
 
 class FlatBatch(NamedTuple):

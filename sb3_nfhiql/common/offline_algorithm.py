@@ -30,10 +30,10 @@ from sb3_nfhiql.common.episodes import DatasetWarning, subsample_loaded, trainin
 from sb3_nfhiql.common.networks import polyak_update
 from sb3_nfhiql.common.precision import check_precision, training_autocast
 from sb3_nfhiql.common.utils import (
-    CheckpointError,
     DatasetOnlyEnv,
     GradientStepProgressBar,
     NonFiniteError,
+    check_algorithm_arguments,
     check_matmul_precision,
     float32_matmul_precision,
 )
@@ -108,10 +108,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
     ) -> None:
         check_matmul_precision(matmul_precision)
         check_precision(precision)
-        if not (isinstance(batch_size, (int, np.integer)) and batch_size >= 1):
-            raise ValueError(f"batch_size: expected an integer >= 1, found {batch_size!r}")
-        if max_grad_norm is not None and not max_grad_norm > 0:
-            raise ValueError(f"max_grad_norm: expected None or a value > 0, found {max_grad_norm!r}")
+        check_algorithm_arguments(
+            learning_rate,
+            batch_size, max_grad_norm, compile_losses, keep_freed_memory, tensorboard_log, policy_kwargs, verbose, seed
+        )
         if dataset is not None and not isinstance(dataset, (GoalDataset, str, os.PathLike)):
             raise TypeError(
                 f"dataset: expected a GoalDataset, a path or a dataset name, found {type(dataset).__name__}"
@@ -481,16 +481,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             cls, path, custom_objects, allow_pickle
         )
         source.seek(0)
-        try:
+        with save_util.load_errors_in_one_line(label, written):
             model = super().load(source, env=env, device=device, custom_objects=custom_objects, **kwargs)
-        except RuntimeError as e:
-            if "state_dict" not in str(e):
-                raise
-            raise CheckpointError(
-                f"path {label!r}: expected the networks of sb3-nfhiql {__version__}, found a zip written by "
-                f"{written} whose parameters do not match ({str(e).splitlines()[0]}). The layer order and "
-                "initialisation changed in 0.2.0 (CHANGELOG.md): retrain, or load it with the version that wrote it."
-            ) from e
         if manifest is None:  # unpickled: the class the zip named is only known now
             save_util.check_policy_class(cls, model, label)
         model.package_version = __version__  # its networks loaded into this version's: a re-save is this version's

@@ -11,6 +11,7 @@ nothing; the tensors are read with ``weights_only=True`` as SB3 already does.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import hashlib
 import io
@@ -18,10 +19,13 @@ import json
 import math
 import os
 import pathlib
+import pickle
+import re
 import sys
 import tempfile
 import warnings
 import zipfile
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -30,8 +34,10 @@ from gymnasium import spaces
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 from sb3_nfhiql.common.buffers import GoalSampling, HierarchicalGoalSampling
+from sb3_nfhiql.common.checkpoint_checks import check_saved_values
 from sb3_nfhiql.common.policies import GoalConditionedPolicy
 from sb3_nfhiql.common.utils import CheckpointError, foreign_library, load_source, written_by
+from sb3_nfhiql.version import __version__
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = 1
@@ -234,10 +240,45 @@ def build_manifest(model: Any, data_bytes: bytes, algorithm: str) -> dict[str, A
     }
 
 
-def read_manifest(zf: zipfile.ZipFile) -> dict[str, Any] | None:
+def read_manifest(zf: zipfile.ZipFile, label: str = "") -> dict[str, Any] | None:
     if MANIFEST_NAME not in zf.namelist():
         return None
-    return json.loads(zf.read(MANIFEST_NAME))
+    try:
+        manifest = json.loads(zf.read(MANIFEST_NAME))
+    except ValueError as e:
+        raise ManifestError(
+            f"path {label!r}: its {MANIFEST_NAME}: expected JSON, found text that is not ({e})"
+        ) from None
+    if not isinstance(manifest, dict):
+        raise ManifestError(
+            f"path {label!r}: its {MANIFEST_NAME}: expected a JSON object, found {manifest!r:.80}"
+        )
+    return manifest
+
+
+def parsed_data(path: str, data_bytes: bytes) -> dict[str, Any]:
+    """A zip's SB3 ``data`` entry: a JSON object, or one line naming the file."""
+    try:
+        data = json.loads(data_bytes)
+    except ValueError as e:  # JSON syntax or UTF-8
+        raise ManifestError(f"path {path!r}: its 'data' entry: expected JSON, found text that is not ({e})") from None
+    if not isinstance(data, dict):
+        raise ManifestError(f"path {path!r}: its 'data' entry: expected a JSON object, found a {type(data).__name__}")
+    return data
+
+
+def _decoded_entry(value: Any, policy_aliases: dict[str, type], path: str, key: str) -> Any:
+    """:func:`decode` of one manifest entry; a value of the right tag but the wrong form (a Box without ``low``, a
+    tuple of a number) is one line naming the file and the entry, as a wrong tag is."""
+    try:
+        return decode(value, policy_aliases, f"{path}: {key}")
+    except ManifestError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError, RecursionError) as e:
+        raise ManifestError(
+            f"path {path!r}: manifest entry {key!r}: expected the form sb3-nfhiql writes, found "
+            f"{json.dumps(value)[:100]} ({type(e).__name__}: {e})"
+        ) from None
 
 
 def safe_custom_objects(
@@ -259,11 +300,14 @@ def safe_custom_objects(
         )
     given = dict(custom_objects or {})
     decoded: dict[str, Any] = {}
-    for key in serialized_keys(json.loads(data_bytes)):
+    attributes = manifest.get("attributes")
+    if not isinstance(attributes, dict):
+        raise ManifestError(f"path {path!r}: its manifest's 'attributes': expected a mapping, found {attributes!r:.80}")
+    for key in serialized_keys(parsed_data(path, data_bytes)):
         if key in given:
             decoded[key] = given.pop(key)
-        elif key in manifest["attributes"]:
-            decoded[key] = decode(manifest["attributes"][key], policy_aliases, f"{path}: {key}")
+        elif key in attributes:
+            decoded[key] = _decoded_entry(attributes[key], policy_aliases, path, key)
         else:
             why = manifest.get("unsafe", {}).get(key, "not in the manifest")
             raise ManifestError(
@@ -317,7 +361,7 @@ def open_checkpoint(
     """
     label, source = load_source(path)
     with zipfile.ZipFile(source) as zf:
-        manifest = read_manifest(zf)
+        manifest = read_manifest(zf, label)
         written = written_by(zf)
         if manifest is None:
             if not allow_pickle:
@@ -345,8 +389,39 @@ def open_checkpoint(
                     f"{manifest.get('algorithm')}.load, not {cls.__name__}.load"
                 )
             custom_objects = safe_custom_objects(label, zf, manifest, cls.policy_aliases, custom_objects)
+            check_saved_values(cls, label, zf, parsed_data(label, zf.read("data")), custom_objects)
     source.seek(0)
     return label, source, manifest, written, custom_objects
+
+
+@contextlib.contextmanager
+def load_errors_in_one_line(label: str, written: str) -> Iterator[None]:
+    """SB3's loader's errors on a file, as one line naming the file. torch's own message for a ``.pth`` entry
+    holding objects suggests loading it with ``weights_only=False``, which would run them: it is not repeated.
+
+    :param label: the file
+    :param written: who wrote it (from the zip), for a mismatch of networks
+    """
+    try:
+        yield
+    except pickle.UnpicklingError as e:
+        named = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+        found = f"a reference to {named.group(1)}" if named else "bytes that are not a pickle of tensors"
+        raise CheckpointError(
+            f"path {label!r}: a .pth entry: expected tensors only, found {found[:120]}; refused (unpickling it "
+            "would run code the file carries)"
+        ) from None
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        if "state_dict" in str(e):
+            raise CheckpointError(
+                f"path {label!r}: expected the networks of sb3-nfhiql {__version__}, found a zip written by "
+                f"{written} whose parameters do not match ({first}). The layer order and initialisation changed "
+                "in 0.2.0 (CHANGELOG.md): retrain, or load it with the version that wrote it."
+            ) from e
+        if "PytorchStreamReader" in str(e) or "zip archive" in str(e):
+            raise CheckpointError(f"path {label!r}: a .pth entry: expected a torch file, found ({first})") from None
+        raise
 
 
 def check_policy_class(cls: type, model: Any, label: str) -> None:
@@ -373,6 +448,7 @@ def forget_machine_local(model: Any, given: dict[str, Any]) -> None:
     :param given: the keyword arguments of ``load``
     """
     kept = given.get("dataset_kwargs") or {}
+    model.dataset_kwargs = dict(model.dataset_kwargs or {})  # None, as the constructor takes it, is {}
     for key in MACHINE_LOCAL_DATASET_KWARGS:
         if key not in kept:
             model.dataset_kwargs.pop(key, None)

@@ -24,6 +24,39 @@ def read_array(parent: Any, key: str, where: str) -> np.ndarray:
     :param key: the member's name
     :param where: the file (and episode), for the message
     """
+    return np.asarray(checked_dataset(parent, key, where)[()])
+
+
+def check_file(path: Any) -> None:
+    """Every array of an HDF5 file checked as :func:`read_array` checks it, none read, and at most the archive
+    bound declared in all: for a file another library reads afterwards (minari), which checks nothing.
+
+    :param path: the HDF5 file
+    """
+    import h5py
+
+    total = 0
+
+    def visit(group: Any, where: str) -> None:
+        nonlocal total
+        for key in group.keys():
+            link = group.get(key, getlink=True)
+            if isinstance(link, h5py.HardLink) and isinstance(group[key], h5py.Group):
+                episode = key.removeprefix("episode_")  # Minari's groups, named as its readers name them
+                visit(group[key], f"{where}: episode {episode}" if episode.isdigit() else f"{where}/{key}")
+                continue
+            node = checked_dataset(group, key, where)
+            total += int(node.size) * node.dtype.itemsize
+            if total > max_archive_bytes():
+                raise DatasetError(f"{path}: expected at most {max_archive_bytes()} bytes in all "
+                                   f"({MAX_ARCHIVE_BYTES_ENV} raises the bound), found more declared")
+
+    with h5py.File(path, "r") as file:
+        visit(file, str(path))
+
+
+def checked_dataset(parent: Any, key: str, where: str) -> Any:
+    """The h5py dataset ``parent[key]``, checked on its metadata (nothing read)."""
     import h5py
 
     field = f"{where}: dataset field {key!r}"
@@ -47,4 +80,4 @@ def read_array(parent: Any, key: str, where: str) -> np.ndarray:
     if declared and stored < bound:
         raise DatasetError(f"{field}: expected storage that holds its {declared} declared bytes, found {stored} "
                            "written (a dataset declared but never written)")
-    return np.asarray(node[()])
+    return node

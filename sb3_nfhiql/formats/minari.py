@@ -30,7 +30,7 @@ from typing import Any
 
 from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices
 from sb3_nfhiql.formats.conversion import episodes_to_dataset, require_keys
-from sb3_nfhiql.formats.hdf5_arrays import read_array
+from sb3_nfhiql.formats.hdf5_arrays import check_file, read_array
 
 NAME = "Minari"
 KWARGS = (*READER_KWARGS, "join_contiguous_episodes")
@@ -128,6 +128,9 @@ def read_directory(
     # minari builds the env from metadata['env_spec'] when the spaces are missing (gym.make imports and calls any
     # `module:callable` the file names): only metadata that states both spaces ever reaches minari.
     spaces_known = isinstance(metadata, dict) and {"observation_space", "action_space"} <= set(metadata)
+    if spaces_known:
+        check_vector_space(metadata["observation_space"], f"{data_dir}: metadata.json: observation_space")
+    check_file(data_dir / "main_data.hdf5")  # minari reads what it is given: our checks first
     if minari is not None and spaces_known:
         episodes = _read_with_minari(minari, data_dir)
     else:
@@ -148,6 +151,43 @@ def read_directory(
         clip_actions=clip_actions,
         join_contiguous_episodes=join_contiguous_episodes,
     )
+
+
+#: more observation columns than any state-based task has; a larger space is a typo or a hostile file
+MAX_OBSERVATION_COLUMNS = 100_000
+
+
+def check_vector_space(space: Any, where: str) -> None:
+    """Refuse, before any data is read, an observation space that is not vectors: the package learns from state
+    vectors, and an image space would be read whole (gigabytes from a small, well-compressed file) only to be
+    refused afterwards.
+
+    :param space: the space as Minari's metadata writes it (a JSON string or its object: Box or Dict of them)
+    :param where: the file and key, for the message
+    """
+    try:
+        space = json.loads(space) if isinstance(space, str) else space
+    except ValueError as exc:
+        raise DatasetError(f"{where}: expected a JSON space description, found text that is not ({exc})") from None
+    columns = 0
+
+    def visit(node: Any, path: str) -> None:
+        nonlocal columns
+        kind = node.get("type") if isinstance(node, dict) else None
+        if kind == "Dict" and isinstance(node.get("subspaces"), dict):
+            for key, sub in node["subspaces"].items():
+                visit(sub, f"{path}.{key}" if path else key)
+            return
+        shape = node.get("shape") if kind == "Box" else None
+        if not (isinstance(shape, list) and len(shape) <= 1 and all(isinstance(n, int) and n >= 0 for n in shape)):
+            found = f"a Box of shape {shape}" if kind == "Box" else f"a {kind!r} space" if kind else f"{node!r:.80}"
+            raise DatasetError(f"{where}: expected vector observations (Box spaces of one dimension) at "
+                               f"{path or 'the top'}, found {found}; image observations are not supported")
+        columns += shape[0] if shape else 1
+        if columns > MAX_OBSERVATION_COLUMNS:
+            raise DatasetError(f"{where}: expected at most {MAX_OBSERVATION_COLUMNS} observation columns, found more")
+
+    visit(space, "")
 
 
 def minari_datasets_root() -> Path:

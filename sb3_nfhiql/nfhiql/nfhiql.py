@@ -22,6 +22,9 @@ from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.nfhiql.losses import high_actor_loss, hiql_passes, low_actor_loss, value_loss
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
 
+#: far above any goal representation in use (OGBench: 10): a larger one is a typo or a hostile file
+MAX_REP_DIM = 4096
+
 SelfNFHIQL = TypeVar("SelfNFHIQL", bound="NFHIQL")
 
 
@@ -109,8 +112,8 @@ class NFHIQL(OfflineGoalAlgorithm):
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
         check_non_negative(high_alpha=high_alpha, low_alpha=low_alpha)
-        if not (isinstance(rep_dim, int) and rep_dim >= 1):
-            raise ValueError(f"rep_dim: expected an integer >= 1, found {rep_dim!r}")
+        if not (isinstance(rep_dim, int) and not isinstance(rep_dim, bool) and 1 <= rep_dim <= MAX_REP_DIM):
+            raise ValueError(f"rep_dim: expected an integer in [1, {MAX_REP_DIM}], found {rep_dim!r}")
         sampling = HierarchicalGoalSampling(
             discount=discount,
             subgoal_steps=subgoal_steps,
