@@ -105,9 +105,13 @@ def main_job() -> str:
     """``sb3-nfhiql train`` from a fresh clone, one row per seed: as published, then re-run with today's code."""
     published, _ = _main_job_table(STUDIES / "main_job")
     rerun, _ = _main_job_table(STUDIES / "main_job" / "v0.6.0")
+    old_code, _ = _main_job_table(STUDIES / "main_job" / "v0.4.9_today")
     return ("**As published (0.4.8-0.4.9 code), fresh data cache:**\n\n" + "\n".join(published) + "\n"
             + _provenance("main_job") + "\n\n**The same command with 0.6.0's code (data cached, so ~1 min less):**\n\n"
-            + "\n".join(rerun) + "\n" + _provenance("main_job/v0.6.0"))
+            + "\n".join(rerun) + "\n" + _provenance("main_job/v0.6.0")
+            + "\n\n**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical "
+            "to 0.6.0's seed 0: the code did not move the figure, the machine's arithmetic did):\n\n"
+            + "\n".join(old_code) + "\n" + _provenance("main_job/v0.4.9_today"))
 
 
 def learning() -> str:
@@ -239,7 +243,8 @@ def summary() -> str:
     _, published = _main_job_table(STUDIES / "main_job")
     _, today = _main_job_table(STUDIES / "main_job" / "v0.6.0")
     cells.append(("The main job, `sb3-nfhiql train` (under 8 minutes)", "target (>= 85%, no task at 0) not met",
-                  f"{_mean_std(today)} with 0.6.0's code ({_mean_std(published)} as published with 0.4.9's)",
+                  f"{_mean_std(today)} today ({_mean_std(published)} as published; 0.4.9's code re-run today "
+                  "gives today's figure)",
                   link("main_job")))
     rows = _value_rows()
     if rows:
