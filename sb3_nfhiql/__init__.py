@@ -22,6 +22,7 @@ if _TORCH:
     from sb3_nfhiql.datasets import load_dataset
     from sb3_nfhiql.gcbc import GCBC
     from sb3_nfhiql.gciql import GCIQL
+    from sb3_nfhiql.gcivl import GCIVL
     from sb3_nfhiql.hiql import HIQL
     from sb3_nfhiql.nfgciql import NFGCIQL
     from sb3_nfhiql.nfhiql import NFHIQL
@@ -52,6 +53,7 @@ __all__ = [
     "GCIQL",
     "NFGCIQL",
     "GCBC",
+    "GCIVL",
     "GoalDataset",
     "DatasetError",
     "load_dataset",

@@ -15,6 +15,7 @@ ALGO_PATHS: dict[str, tuple[str, str]] = {
     "gciql": ("sb3_nfhiql.gciql", "GCIQL"),
     "nfgciql": ("sb3_nfhiql.nfgciql", "NFGCIQL"),
     "gcbc": ("sb3_nfhiql.gcbc", "GCBC"),
+    "gcivl": ("sb3_nfhiql.gcivl", "GCIVL"),
 }
 
 

@@ -46,7 +46,7 @@ def policy_spec(model: Any, copy: bool = True) -> tuple[dict[str, Any], dict[str
     if numpy_spec is None:
         found = type(model).__name__ + (f" with a {type(policy).__name__} policy" if policy is not model else "")
         raise ValueError(
-            "model: expected a model of sb3_nfhiql (NFHIQL, HIQL, GCIQL, NFGCIQL, GCBC) or its policy, found "
+            "model: expected a model of an sb3_nfhiql algorithm (sb3_nfhiql.algos.ALGO_PATHS) or its policy, found "
             f"{found}, which has no numpy_spec: not a policy of sb3_nfhiql"
         )
     missing: list[str] = []
@@ -61,7 +61,7 @@ def policy_spec(model: Any, copy: bool = True) -> tuple[dict[str, Any], dict[str
 
 
 def export_numpy(model: Any, path: str | os.PathLike) -> str:
-    """Write the deterministic policy of an NFHIQL / HIQL / GCIQL / NFGCIQL / GCBC model (or its policy) to ``path``.
+    """Write the deterministic policy of a model of any registered algorithm (or its policy) to ``path``.
 
     :param model: a trained algorithm or its policy
     :param path: the ``.npz`` file (written to a temporary file, then renamed)

@@ -57,6 +57,7 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
     "nfgciql": ("nfgciql", dict(policy_kwargs=dict(value_hidden=(16, 16), actor_kwargs=TINY_FLOW))),
     "gcbc": ("gcbc", dict(policy_kwargs=dict(actor_kwargs=TINY_GAUSSIAN))),
     "gcbc-flow": ("gcbc", dict(policy_kwargs=dict(actor_head="flow", actor_kwargs=TINY_FLOW))),
+    "gcivl": ("gcivl", dict(policy_kwargs=dict(value_hidden=(16, 16), actor_kwargs=TINY_GAUSSIAN))),
 }
 
 

@@ -92,7 +92,19 @@ _FILES: dict[str, tuple[dict[str, Any], dict[str, dict[str, Any]], dict[str, dic
         {"cpu": {**_CPU, "policy_kwargs": _cpu_hier_kwargs("dict(n_couplings=4, hidden=(128, 128))")},
          "authors": _AUTHORS},
     ),
+    # 0.7.0: OGBench's gcivl, laid out as gciql.yml (its value settings, expectile 0.9 and alpha 10).
+    "gcivl": (
+        {**_COMMON, **_VALUE, "expectile": 0.9, "alpha": 10.0,
+         "policy_kwargs": "dict(value_hidden=(512, 512, 512), actor_kwargs=dict(hidden=(512, 512, 512)))"},
+        {},
+        {"cpu": {**_CPU, "policy_kwargs":
+                 "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"}},
+    ),
 }
+# The algorithms added after 0.4.0, by release: their files never had a 0.4.0 resolution, so they stay out of the
+# pinned digest below (which must not change).
+_ADDED_AFTER_040 = {"gcivl": "0.7.0"}
+
 _PRESET_ENVS = {
     "cpu": ("pointmaze-medium-navigate-v0", "pointmaze-large-navigate-v0"),
     "authors": ("antmaze-medium-navigate-v0", "cube-single-play-v0"),
@@ -117,7 +129,8 @@ RESOLUTIONS_SHA256 = "c25934b07270de45cd85c8dca271cdb5319e3603c0b2811a8474ac4d2d
 
 
 def _digest() -> str:
-    table = {f"{algo}:{key}": raw for algo in sorted(_FILES) for key, raw in expected_resolutions(algo).items()}
+    pinned = sorted(set(_FILES) - set(_ADDED_AFTER_040))
+    table = {f"{algo}:{key}": raw for algo in pinned for key, raw in expected_resolutions(algo).items()}
     return hashlib.sha256(json.dumps(table, sort_keys=True).encode()).hexdigest()
 
 

@@ -17,7 +17,7 @@ LAYERS = {
     "version": 0, "common": 0,
     "formats": 1, "envs": 1,
     "datasets": 2,
-    "nfhiql": 3, "hiql": 3, "gciql": 3, "nfgciql": 3, "gcbc": 3,
+    "nfhiql": 3, "hiql": 3, "gciql": 3, "nfgciql": 3, "gcbc": 3, "gcivl": 3,
     "evaluation": 4, "deploy": 4,
     "algos": 5, "hyperparams": 5, "cli": 5, "cli_checks": 5, "runs": 5, "run_files": 5, "rollouts": 5, "zoo": 5,
     "tune": 5,

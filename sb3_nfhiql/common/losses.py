@@ -55,6 +55,18 @@ def ivl_value_loss(
     return loss, adv
 
 
+def ivl_value_info(loss: th.Tensor, v: th.Tensor, adv: th.Tensor) -> Info:
+    """What an IVL value logs (HIQL, NF-HIQL, GCIVL): the loss, the online heads' mean and spread, the mean of the
+    target's advantage.
+
+    :param loss: the loss of :func:`ivl_value_loss`
+    :param v: online heads ``V_i(s, g)``, ``(heads, B)``
+    :param adv: the advantage :func:`ivl_value_loss` returned, ``(B,)``
+    """
+    v = v.detach()
+    return {"value_loss": loss.detach(), "v_mean": v.mean(), "v_std": v.std(), "adv_mean": adv.mean()}
+
+
 # The clip of the AWR weights (HIQL, OGBench, the paper): exp(alpha * A) <= 100.
 MAX_AWR_WEIGHT = 100.0
 
@@ -80,6 +92,24 @@ def weight_stats(weights: th.Tensor, max_weight: float) -> dict[str, th.Tensor]:
         "weight_mean": weights.mean(),
         "weight_clipped": (weights >= max_weight).to(weights.dtype).mean(),
         "ess": weights.sum().square() / (weights.numel() * weights.square().sum()),
+    }
+
+
+def awr_info(loss: th.Tensor, adv: th.Tensor, weights: th.Tensor, max_log_scale: th.Tensor) -> Info:
+    """What an AWR actor logs: its loss, the advantages' mean and spread, :func:`weight_stats` and the head's
+    largest log-scale.
+
+    :param loss: the actor's loss
+    :param adv: the advantages ``(B,)`` (detached)
+    :param weights: their AWR weights ``(B,)``
+    :param max_log_scale: the head's ``max_log_scale()``
+    """
+    return {
+        "actor_loss": loss.detach(),
+        "adv_mean": adv.mean(),
+        "adv_std": adv.std(),
+        **weight_stats(weights, MAX_AWR_WEIGHT),
+        "max_log_scale": max_log_scale,
     }
 
 

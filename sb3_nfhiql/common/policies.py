@@ -1,6 +1,6 @@
 """What every goal-conditioned policy of the package shares (Dict goal spaces, dataset statistics as buffers,
 input scaling, batching of ``predict`` inputs, head construction, the optimiser) and the flat actor policy that
-the flat algorithms (GCBC, GCIQL, NF-GCIQL) build on."""
+the flat algorithms (GCBC, GCIQL, GCIVL, NF-GCIQL) build on."""
 
 from __future__ import annotations
 

@@ -12,7 +12,15 @@ from typing import TYPE_CHECKING, NamedTuple
 import torch as th
 
 from sb3_nfhiql.common.buffers import HierarchicalBatch
-from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, Info, awr_loss, awr_weights, ivl_value_loss, weight_stats
+from sb3_nfhiql.common.losses import (
+    MAX_AWR_WEIGHT,
+    Info,
+    awr_info,
+    awr_loss,
+    awr_weights,
+    ivl_value_info,
+    ivl_value_loss,
+)
 
 if TYPE_CHECKING:
     from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
@@ -81,18 +89,7 @@ def value_loss(x: HIQLPasses, batch: HierarchicalBatch, discount: float, expecti
     ``L_V = sum_i mean(|tau - 1(A < 0)| * (r + gamma * m * V_target_i(s', g) - V_i(s, g))^2)``.
     """
     loss, adv = ivl_value_loss(x.v, x.target_v, x.target_next_v, batch.rewards, batch.masks, discount, expectile)
-    v = x.v.detach()
-    return loss, {"value_loss": loss.detach(), "v_mean": v.mean(), "v_std": v.std(), "adv_mean": adv.mean()}
-
-
-def _awr_info(loss: th.Tensor, adv: th.Tensor, weights: th.Tensor, max_log_scale: th.Tensor) -> Info:
-    return {
-        "actor_loss": loss.detach(),
-        "adv_mean": adv.mean(),
-        "adv_std": adv.std(),
-        **weight_stats(weights, MAX_AWR_WEIGHT),
-        "max_log_scale": max_log_scale,
-    }
+    return loss, ivl_value_info(loss, x.v, adv)
 
 
 def high_actor_loss(p: NFHIQLPolicy, x: HIQLPasses, alpha: float) -> tuple[th.Tensor, Info]:
@@ -100,7 +97,7 @@ def high_actor_loss(p: NFHIQLPolicy, x: HIQLPasses, alpha: float) -> tuple[th.Te
     ``A_h = V(s_{t+k}, g) - V(s, g)``, ``z_target = phi(s, s_{t+k})`` (or the goal view of ``s_{t+k}``)."""
     weights = awr_weights(x.high_adv, alpha, MAX_AWR_WEIGHT)
     loss = awr_loss(p.high_actor.log_prob(x.high_target, p.high_context(x.s, x.high_goals)), weights)
-    return loss, _awr_info(loss, x.high_adv, weights, p.high_actor.max_log_scale())
+    return loss, awr_info(loss, x.high_adv, weights, p.high_actor.max_log_scale())
 
 
 def low_actor_loss(p: NFHIQLPolicy, x: HIQLPasses, batch: HierarchicalBatch, alpha: float) -> tuple[th.Tensor, Info]:
@@ -108,4 +105,4 @@ def low_actor_loss(p: NFHIQLPolicy, x: HIQLPasses, batch: HierarchicalBatch, alp
     ``A_l = V(s', s_{t+k}) - V(s, s_{t+k})``, ``z = phi(s, s_{t+k})`` (or the goal view of ``s_{t+k}``)."""
     weights = awr_weights(x.low_adv, alpha, MAX_AWR_WEIGHT)
     loss = awr_loss(p.low_actor.log_prob(batch.actions, p.low_context(x.s, x.low_subgoal)), weights)
-    return loss, _awr_info(loss, x.low_adv, weights, p.low_actor.max_log_scale())
+    return loss, awr_info(loss, x.low_adv, weights, p.low_actor.max_log_scale())

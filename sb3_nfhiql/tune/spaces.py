@@ -6,7 +6,8 @@ as written). A space is a pure function of the trial, so ``space(optuna.trial.Fi
 rebuilds a finished trial's arguments: that is how ``best.yml`` and rl-zoo3's ``--trial-id`` get them.
 
 The ranges bracket the reference settings (``zoo_configs/``): learning rate 3e-4, expectile 0.7, AWR
-temperatures 3, subgoal steps 25 (mazes) or 10 (manipulation), batch 1024, flows of 4 couplings of 2x256 with
+temperatures 3 (GCIVL's 10 in a range of its own, :data:`GCIVL_TEMPERATURE`), subgoal steps 25 (mazes) or 10
+(manipulation), batch 1024, flows of 4 couplings of 2x256 with
 ``noise_std`` 0.05 on the high level, and the paper authors' (expectile 0.9, temperatures 0.3, 6 couplings,
 40 subgoal steps). That is the ``"reference"`` space. The ``"cpu"`` space is for a one- or two-core machine: no
 batch of 1024 or 512-wide flows (a trial there costs 5-10x one at the ``@cpu`` sizes), and the network sizes it
@@ -182,6 +183,26 @@ def sample_nfgciql(trial: optuna.Trial, ranges: Ranges = REFERENCE) -> dict[str,
     return kwargs
 
 
+# GCIVL's reference temperature is OGBench's 10, the top of the shared range (0.1, 10): its own log range has 10
+# inside, with the shared range's width of two decades.
+GCIVL_TEMPERATURE = (1.0, 100.0)
+
+
+def sample_gcivl(trial: optuna.Trial, ranges: Ranges = REFERENCE) -> dict[str, Any]:
+    """GCIVL: optimiser, expectile and the AWR temperature over :data:`GCIVL_TEMPERATURE` (and the value heads in
+    the ``"cpu"`` space), as GCIQL's space.
+
+    :param trial: the Optuna trial
+    :param ranges: the space's ranges (:data:`SPACES`)
+    :return: constructor keyword arguments
+    """
+    temperature = dataclasses.replace(ranges, temperature=GCIVL_TEMPERATURE)
+    kwargs = {**_optimiser(trial, ranges), **_expectile(trial), **_temperature(trial, "alpha", temperature)}
+    if ranges.value_widths is not None:
+        kwargs["policy_kwargs"] = _value_net(trial, ranges)
+    return kwargs
+
+
 def sample_gcbc(trial: optuna.Trial, ranges: Ranges = REFERENCE) -> dict[str, Any]:
     """GCBC: the optimiser only (it has no value function and no temperature).
 
@@ -198,6 +219,7 @@ SAMPLERS: dict[str, Space] = {
     "gciql": sample_gciql,
     "nfgciql": sample_nfgciql,
     "gcbc": sample_gcbc,
+    "gcivl": sample_gcivl,
 }
 
 
@@ -364,7 +386,7 @@ def register_zoo_samplers(base_policy_kwargs: Mapping[str, Any] | None = None) -
 
 
 __all__ = [
-    "CPU", "REFERENCE", "Ranges", "SAMPLERS", "SPACES", "Space", "ZooSampler", "get_space", "merge_hyperparams",
-    "register_zoo_samplers", "sample_gcbc", "sample_gciql", "sample_hiql", "sample_nfgciql", "sample_nfhiql",
-    "to_source", "tuned_entry",
+    "CPU", "GCIVL_TEMPERATURE", "REFERENCE", "Ranges", "SAMPLERS", "SPACES", "Space", "ZooSampler", "get_space",
+    "merge_hyperparams", "register_zoo_samplers", "sample_gcbc", "sample_gciql", "sample_gcivl", "sample_hiql",
+    "sample_nfgciql", "sample_nfhiql", "to_source", "tuned_entry",
 ]

@@ -1,0 +1,69 @@
+# GCIVL hyperparameters, in rl-zoo's format: one complete entry per env id, as rl-zoo's yaml.safe_load reads it.
+# Shared settings are written once with YAML anchors and merge keys: `default: &default` holds the reference
+# settings, each env entry starts from them (`<<: *default`), and each ENV@PRESET entry starts from its env's
+# entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
+# Reference entries: OGBench's impls/agents/gcivl.py (two 3x512 value heads with LayerNorm, a 3x512 Gaussian AWR
+# actor, expectile 0.9, alpha 10, batch 1024).
+# ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo gcivl` runs without --env.
+
+default: &default
+  n_timesteps: 1000000
+  policy: MultiInputPolicy
+  learning_rate: 0.0003
+  batch_size: 1024
+  discount: 0.99
+  actor_p_curgoal: 0.0
+  actor_p_trajgoal: 1.0
+  actor_p_randomgoal: 0.0
+  eval_episodes: 50
+  tau: 0.005
+  expectile: 0.9
+  alpha: 10.0
+  value_p_curgoal: 0.2
+  value_p_trajgoal: 0.5
+  value_p_randomgoal: 0.3
+  policy_kwargs: "dict(value_hidden=(512, 512, 512), actor_kwargs=dict(hidden=(512, 512, 512)))"
+
+pointmaze-medium-navigate-v0: &pointmaze-medium
+  <<: *default
+
+pointmaze-large-navigate-v0: &pointmaze-large
+  <<: *default
+
+antmaze-medium-navigate-v0:
+  <<: *default
+
+antmaze-large-navigate-v0:
+  <<: *default
+
+antsoccer-medium-navigate-v0:
+  <<: *default
+
+antsoccer-arena-navigate-v0:
+  <<: *default
+
+cube-single-play-v0:
+  <<: *default
+
+scene-play-v0:
+  <<: *default
+
+pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
+  <<: *pointmaze-medium
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+pointmaze-medium-navigate-v0@main:
+  <<: *pointmaze-medium-cpu
+  eval_episodes: 20
+
+pointmaze-large-navigate-v0@cpu:
+  <<: *pointmaze-large
+  n_timesteps: 10000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
