@@ -198,3 +198,29 @@ def test_pth_entry_with_objects_is_one_line_that_never_suggests_unpickling(saved
     message = str(info.value)
     assert "weights_only" not in message and "safe_globals" not in message and "\n" not in message
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("value", ["x", [1, 2], None, 10**30])
+def test_every_constructor_argument_is_checked_or_harmless(value) -> None:
+    """The checks a zip's values go through are the constructor's: for every argument of every registered
+    algorithm, a wrong value is refused naming the argument, or is harmless (the model trains a step)."""
+    import inspect
+
+    from sb3_nfhiql.algos import ALGO_PATHS, get_algo
+
+    dataset = point_dataset(num_episodes=4)
+    skip = {"self", "policy", "env", "dataset", "device", "_init_setup_model", "tensorboard_log"}
+    for name in ALGO_PATHS:
+        cls = get_algo(name)
+        for key in sorted(set(inspect.signature(cls.__init__).parameters) - skip):
+            try:
+                model = cls("MultiInputPolicy", dataset=dataset, **{"batch_size": 8, key: value})
+            except (ValueError, TypeError) as e:
+                message = str(e)
+                names = {key, *(key.split("_p_")[:1] if "_p_" in key else [])}
+                assert any(n in message for n in names) and "\n" not in message, (name, key, message)
+                continue
+            try:
+                model.learn(1)
+            except NonFiniteError:
+                pass

@@ -50,10 +50,12 @@ class GoalSampling:
         check_open_unit(discount=self.discount)
         for prefix in ("value", "actor"):
             probs = [getattr(self, f"{prefix}_p_{kind}goal") for kind in ("cur", "traj", "random")]
-            if not all(is_real(p) and p >= 0 for p in probs) or not math.isclose(sum(probs), 1.0, abs_tol=1e-6):
+            reals = all(is_real(p) and p >= 0 for p in probs)
+            if not reals or not math.isclose(sum(probs), 1.0, abs_tol=1e-6):
+                total = f" (sum {sum(probs):.6g})" if reals else ""
                 raise ValueError(
                     f"{prefix}_p_curgoal + {prefix}_p_trajgoal + {prefix}_p_randomgoal: expected non-negative "
-                    f"values summing to 1, found {probs} (sum {sum(probs):.6g})"
+                    f"values summing to 1, found {probs}{total}"
                 )
 
 
