@@ -166,7 +166,8 @@ ROWS = [
         r"NFHIQL: expected a dataset \(dataset=.*or an env \(env=\).*found dataset=None and env=None"),
     # Export of what has no NumPy pass.
     Row("export_foreign_model", lambda c: export_numpy(c.ppo, c.root / "ppo_policy.npz"), ValueError,
-        r"model: expected a model of an sb3_nfhiql algorithm .*found PPO with a ActorCriticPolicy policy.*not a policy of"),
+        r"model: expected a model of an sb3_nfhiql algorithm .*found PPO with a ActorCriticPolicy policy"
+        r".*not a policy of"),
     Row("export_best_of_n_head",
         lambda c: export_numpy(_model(c, policy_kwargs=dict(low_actor_kwargs=dict(
             n_couplings=2, hidden=(32, 32), deterministic_strategy="best_of_n"))), c.root / "best.npz"),
