@@ -33,7 +33,8 @@ from compare import _drop, _drop_difference, _interval  # noqa: E402
 STUDIES = HERE / "studies"
 RECORD = HERE / "README.md"
 TASKS = ("1", "2", "3", "4", "5")
-NAMES = {"nfhiql": "NF-HIQL", "hiql": "HIQL", "gciql": "GCIQL", "gcbc": "GCBC", "nfgciql": "NF-GCIQL"}
+NAMES = {"nfhiql": "NF-HIQL", "hiql": "HIQL", "gciql": "GCIQL", "gcbc": "GCBC", "nfgciql": "NF-GCIQL",
+         "gcivl": "GCIVL"}
 
 
 def _provenance(study: str) -> str:
@@ -99,6 +100,27 @@ def _main_job_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
         lines.append(f"| {seed} | {minutes[-1]:.1f} min | {success:.0f} | {per_task} | {held_cell} |")
     lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min | {_mean_std(overall)} | | |")
     return lines, overall
+
+
+def _main_job_best_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
+    """The main job with its best model: per seed, the wall time, the best of the run's evaluations (its step) and
+    that model on held-out episodes (``heldout.jsonl``, env seed 1000)."""
+    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
+    held = {r["seed"]: r for r in map(json.loads, (study / "heldout.jsonl").read_text().splitlines())}
+    lines = ["| seed | whole run | best evaluation (step) | held out, best model | per task (1-5) | last model |",
+             "|---|---|---|---|---|---|"]
+    scores, minutes = [], []
+    for seed in sorted(int(s) for s in walls):
+        summary = json.loads((study / f"seed{seed}" / "summary.json").read_text())
+        best, h = summary["best_eval"], held[seed]
+        scores.append(100 * h["overall"])
+        minutes.append(float(walls[str(seed)]) / 60)
+        per_task = "/".join(f"{100 * t:.0f}" for t in h["per_task"])
+        lines.append(f"| {seed} | {minutes[-1]:.1f} min | {100 * best['success']:.0f} ({best['timestep']:,}) | "
+                     f"**{scores[-1]:.0f}** | {per_task} | {100 * summary['final_eval']['overall_success']:.0f} |")
+    lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min (max {max(minutes):.1f}) | | "
+                 f"{_mean_std(scores)} | | |")
+    return lines, scores
 
 
 def main_job() -> str:

@@ -370,11 +370,28 @@ def train(args: argparse.Namespace) -> pathlib.Path:
             )
         print(f"\nFinal evaluation ({eval_episodes} episodes per task, deterministic):\n{success_table(result)}")
         summary["final_eval"] = result.as_dict()
+    best = _best_evaluation(callbacks)
+    if best is not None:
+        summary["best_eval"] = best
+        print(f"Best evaluation: {best['success']:.1%} at step {best['timestep']} ({best['model']}: "
+              "enjoy --load-best)")
     summary["total_seconds"] = time.time() - started
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     model.logger.close()
     print(f"Done in {summary['total_seconds']:.0f} s")
     return run_dir
+
+
+def _best_evaluation(callbacks: list[Any]) -> dict[str, Any] | None:
+    """The evaluation ``best_model.zip`` holds (the first of the highest, as the callback keeps it), or None."""
+    from sb3_nfhiql.evaluation import GoalEvalCallback
+
+    evaluator = callbacks[0] if callbacks and isinstance(callbacks[0], GoalEvalCallback) else None
+    if evaluator is None or not evaluator.evaluations_timesteps or evaluator.best_model_save_path is None:
+        return None
+    means = [sum(map(float, t)) / len(t) for t in evaluator.evaluations_task_successes]
+    index = means.index(max(means))
+    return {"timestep": int(evaluator.evaluations_timesteps[index]), "success": means[index], "model": "best_model.zip"}
 
 
 def enjoy(args: argparse.Namespace) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 import re
 
@@ -44,7 +45,11 @@ def test_train_writes_zoo_layout_then_enjoy_and_plot(tmp_path, data_dir, capsys)
     assert evaluations["successes"].shape == (2, 5)  # 5 tasks x 1 episode
     config = yaml.safe_load((run / ENV / "config.yml").read_text())
     assert config["batch_size"] == 32 and config["entry"] == ENV
-    assert "Final evaluation" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "Final evaluation" in out and "Best evaluation: " in out
+    best = json.loads((run / "summary.json").read_text())["best_eval"]
+    means = evaluations["successes"].mean(axis=1).tolist()
+    assert best == {"timestep": [30, 60][means.index(max(means))], "success": max(means), "model": "best_model.zip"}
 
     model = get_algo("nfhiql").load(run / f"{ENV}.zip")
     assert model.num_timesteps == 60 and model.batch_size == 32
