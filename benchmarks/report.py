@@ -103,23 +103,24 @@ def _main_job_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
 
 
 def _main_job_best_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
-    """The main job with its best model: per seed, the wall time, the best of the run's evaluations (its step) and
-    that model on held-out episodes (``heldout.jsonl``, env seed 1000)."""
+    """The main job trained longer with its best model kept: per seed, the wall time, the best of the run's
+    evaluations (its step), and the best and the last model on held-out episodes (``heldout.jsonl``)."""
     walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
-    held = {r["seed"]: r for r in map(json.loads, (study / "heldout.jsonl").read_text().splitlines())}
-    lines = ["| seed | whole run | best evaluation (step) | held out, best model | per task (1-5) | last model |",
-             "|---|---|---|---|---|---|"]
-    scores, minutes = [], []
+    held = {(r["seed"], r["model"] == "best_model.zip"): r
+            for r in map(json.loads, (study / "heldout.jsonl").read_text().splitlines())}
+    lines = ["| seed | whole run | best evaluation (step) | held out: best model | per task (1-5) "
+             "| held out: last model |", "|---|---|---|---|---|---|"]
+    scores, last, minutes = [], [], []
     for seed in sorted(int(s) for s in walls):
-        summary = json.loads((study / f"seed{seed}" / "summary.json").read_text())
-        best, h = summary["best_eval"], held[seed]
+        best = json.loads((study / f"seed{seed}" / "summary.json").read_text())["best_eval"]
+        h = held[seed, True]
         scores.append(100 * h["overall"])
+        last.append(100 * held[seed, False]["overall"])
         minutes.append(float(walls[str(seed)]) / 60)
         per_task = "/".join(f"{100 * t:.0f}" for t in h["per_task"])
         lines.append(f"| {seed} | {minutes[-1]:.1f} min | {100 * best['success']:.0f} ({best['timestep']:,}) | "
-                     f"**{scores[-1]:.0f}** | {per_task} | {100 * summary['final_eval']['overall_success']:.0f} |")
-    lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min (max {max(minutes):.1f}) | | "
-                 f"{_mean_std(scores)} | | |")
+                     f"**{scores[-1]:.0f}** | {per_task} | {last[-1]:.0f} |")
+    lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min | | {_mean_std(scores)} | | {_mean_std(last)} |")
     return lines, scores
 
 
@@ -133,7 +134,11 @@ def main_job() -> str:
             + "\n".join(rerun) + "\n" + _provenance("main_job/v0.6.0")
             + "\n\n**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical "
             "to 0.6.0's seed 0: the code did not move the figure, the machine's arithmetic did):\n\n"
-            + "\n".join(old_code) + "\n" + _provenance("main_job/v0.4.9_today"))
+            + "\n".join(old_code) + "\n" + _provenance("main_job/v0.4.9_today")
+            + "\n\n**Trained to 6k steps, the best of 4 evaluations kept** (`best_model.zip`; the first 3k steps are "
+            "the main job's own, step for step):\n\n"
+            + "\n".join(_main_job_best_table(STUDIES / "main_job" / "best_of_6k")[0])
+            + "\n" + _provenance("main_job/best_of_6k"))
 
 
 def learning() -> str:
