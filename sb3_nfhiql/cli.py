@@ -387,11 +387,10 @@ def _best_evaluation(callbacks: list[Any]) -> dict[str, Any] | None:
     from sb3_nfhiql.evaluation import GoalEvalCallback
 
     evaluator = callbacks[0] if callbacks and isinstance(callbacks[0], GoalEvalCallback) else None
-    if evaluator is None or not evaluator.evaluations_timesteps or evaluator.best_model_save_path is None:
+    best = evaluator.best_evaluation() if evaluator is not None and evaluator.best_model_save_path else None
+    if best is None:
         return None
-    means = [sum(map(float, t)) / len(t) for t in evaluator.evaluations_task_successes]
-    index = means.index(max(means))
-    return {"timestep": int(evaluator.evaluations_timesteps[index]), "success": means[index], "model": "best_model.zip"}
+    return {"timestep": int(best[0]), "success": best[1], "model": "best_model.zip"}
 
 
 def enjoy(args: argparse.Namespace) -> Any:

@@ -394,9 +394,19 @@ class GoalEvalCallback(BaseCallback):
             self.evaluations_length = list(np.asarray(data["ep_lengths"])[keep])
             self.evaluations_successes = list(np.asarray(data["successes"])[keep])
             self.evaluations_task_successes = list(np.asarray(data["task_successes"])[keep])
-        if self.evaluations_task_successes:
-            self.best_success = max(float(np.mean(t)) for t in self.evaluations_task_successes)
+        best = self.best_evaluation()
+        if best is not None:
+            self.best_success = best[1]
         self.calls_before = int(up_to)
+
+    def best_evaluation(self) -> tuple[int, float] | None:
+        """The step and overall success of the best evaluation so far, the first of the highest (the one
+        ``best_model.zip`` holds), or None before the first."""
+        if not self.evaluations_task_successes:
+            return None
+        means = [float(np.mean(t)) for t in self.evaluations_task_successes]
+        index = means.index(max(means))
+        return self.evaluations_timesteps[index], means[index]
 
     def _save_best(self) -> None:
         assert self.best_model_save_path is not None

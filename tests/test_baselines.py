@@ -9,7 +9,7 @@ import pytest
 import torch as th
 from scipy.stats import spearmanr
 
-from sb3_nfhiql import GCBC, GCIQL, NFGCIQL, ConditionalRealNVP, DiagGaussianHead
+from sb3_nfhiql import GCBC, GCIQL, GCIVL, NFGCIQL, ConditionalRealNVP, DiagGaussianHead
 
 from conftest import point_dataset
 
@@ -118,7 +118,7 @@ def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:
     [
         *[
             (cls, kwargs, field)
-            for cls in (GCIQL, NFGCIQL)
+            for cls in (GCIQL, NFGCIQL, GCIVL)
             for kwargs, field in [
                 (dict(discount=1.5), "discount"),
                 (dict(expectile=1.0), "expectile"),

@@ -237,20 +237,3 @@ def test_a_short_learn_makes_the_value_loss_fall_and_rank_goals() -> None:
     assert rho > 0.5, f"Spearman of V with minus the temporal distance is {rho:.3f}"
     near, far = np.median(v[k - t <= 1]), np.median(v[k - t >= 8])
     assert near - far > 1.5, f"V(<= 1 step) - V(>= 8 steps) is {near - far:.2f}"
-
-
-@pytest.mark.parametrize(
-    "kwargs, field",
-    [
-        (dict(discount=1.5), "discount"),
-        (dict(expectile=1.0), "expectile"),
-        (dict(tau=0.0), "tau"),
-        (dict(alpha=-1.0), "alpha"),
-        (dict(alpha=float("nan")), "alpha"),
-        (dict(value_p_curgoal=0.5), "value_p_curgoal"),
-        (dict(policy_kwargs=dict(actor_head="diffusion")), "actor_head"),
-    ],
-)
-def test_bad_arguments_are_named(kwargs, field, small_point_dataset) -> None:
-    with pytest.raises(ValueError, match=field):
-        GCIVL(dataset=small_point_dataset, **kwargs)

@@ -15,7 +15,7 @@ import numpy as np
 import torch as th
 
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.utils import check_open_unit, is_real
+from sb3_nfhiql.common.utils import check_open_unit, is_integer, is_real
 
 #: no episode of a supported dataset is longer: a subgoal further ahead is a typo (or a hostile file)
 MAX_SUBGOAL_STEPS = 100_000
@@ -71,8 +71,7 @@ class HierarchicalGoalSampling(GoalSampling):
     def __post_init__(self) -> None:
         super().__post_init__()
         if not (
-            isinstance(self.subgoal_steps, (int, np.integer)) and not isinstance(self.subgoal_steps, bool)
-            and 1 <= self.subgoal_steps <= MAX_SUBGOAL_STEPS
+            is_integer(self.subgoal_steps) and 1 <= self.subgoal_steps <= MAX_SUBGOAL_STEPS
         ):
             raise ValueError(
                 f"subgoal_steps: expected an integer in [1, {MAX_SUBGOAL_STEPS}], found {self.subgoal_steps!r}"

@@ -27,9 +27,9 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_nfhiql.common.precision import check_precision
-from sb3_nfhiql.common.utils import CheckpointError, is_real
+from sb3_nfhiql.common.utils import CheckpointError, is_integer, is_real
 
-_INT = (lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63, "an integer >= 0")
+_INT = (lambda v: is_integer(v) and 0 <= v < 2**63, "an integer >= 0")
 _REAL = (lambda v: is_real(v) and math.isfinite(v), "a finite number")
 _NONE = (lambda v: v is None, "None (nothing is saved there offline)")
 
@@ -45,7 +45,7 @@ BOOKKEEPING: dict[str, tuple[Any, str]] = {
     "_stats_window_size": (lambda v: _INT[0](v) and 1 <= v <= 1_000_000, "an integer in [1, 1000000]"),
     "n_envs": (lambda v: _INT[0](v) and 1 <= v <= 4096, "an integer in [1, 4096]"),
     "use_sde": (lambda v: v is False, "False (no algorithm here uses gSDE)"),
-    "sde_sample_freq": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    "sde_sample_freq": (is_integer, "an integer"),
     "action_noise": _NONE,
     "_last_obs": _NONE,
     "_last_episode_starts": _NONE,
@@ -143,8 +143,12 @@ def _check_rebuilt(cls: type, where: str, rebuilt: dict[str, Any], probe: Any) -
 def _check_network_size(where: str, zf: zipfile.ZipFile, probe: Any, rebuilt: dict[str, Any]) -> None:
     """Build the policy on the ``meta`` device and compare its weights' bytes with ``policy.pth``'s: weights the
     file does not hold are an allocation it should not get to ask for."""
-    if not {"observation_space", "action_space"} <= set(rebuilt) or "policy.pth" not in zf.namelist():
-        raise CheckpointError(f"{where}: expected a model zip with spaces and policy.pth, found neither")
+    missing = sorted({"observation_space", "action_space"} - set(rebuilt))
+    missing += [] if "policy.pth" in zf.namelist() else ["policy.pth"]
+    if missing:
+        raise CheckpointError(
+            f"{where}: expected a model zip with spaces and policy.pth, found no {', '.join(missing)}"
+        )
     schedule = rebuilt.get("lr_schedule") or probe.lr_schedule
     try:
         with th.device("meta"):

@@ -267,6 +267,20 @@ def parsed_data(path: str, data_bytes: bytes) -> dict[str, Any]:
     return data
 
 
+def checked_data(path: str, zf: zipfile.ZipFile, manifest: dict[str, Any]) -> dict[str, Any]:
+    """A zip's SB3 ``data`` entry, parsed once it is known to be the one its manifest was written for.
+
+    :raises ManifestError: ``data`` changed since the manifest was written, or is not a JSON object
+    """
+    data_bytes = zf.read("data")
+    if hashlib.sha256(data_bytes).hexdigest() != manifest.get("data_sha256"):
+        raise ManifestError(
+            f"path {path!r}: its manifest and its SB3 'data' entry disagree (data was changed after the file was "
+            "saved); refusing to load it"
+        )
+    return parsed_data(path, data_bytes)
+
+
 def _decoded_entry(value: Any, policy_aliases: dict[str, type], path: str, key: str) -> Any:
     """:func:`decode` of one manifest entry; a value of the right tag but the wrong form (a Box without ``low``, a
     tuple of a number) is one line naming the file and the entry, as a wrong tag is."""
@@ -283,27 +297,22 @@ def _decoded_entry(value: Any, policy_aliases: dict[str, type], path: str, key: 
 
 def safe_custom_objects(
     path: str,
-    zf: zipfile.ZipFile,
+    data: dict[str, Any],
     manifest: dict[str, Any],
     policy_aliases: dict[str, type],
     custom_objects: dict[str, Any] | None,
 ) -> dict[str, Any]:
     """Every entry SB3 would unpickle, decoded from the manifest (or given by the caller), so that it unpickles none.
 
-    :raises ManifestError: ``data`` changed since the manifest was written, or an entry has no plain-data form
+    :param data: the zip's ``data`` entry, from :func:`checked_data`
+    :raises ManifestError: an entry has no plain-data form
     """
-    data_bytes = zf.read("data")
-    if hashlib.sha256(data_bytes).hexdigest() != manifest.get("data_sha256"):
-        raise ManifestError(
-            f"path {path!r}: its manifest and its SB3 'data' entry disagree (data was changed after the file was "
-            "saved); refusing to load it"
-        )
     given = dict(custom_objects or {})
     decoded: dict[str, Any] = {}
     attributes = manifest.get("attributes")
     if not isinstance(attributes, dict):
         raise ManifestError(f"path {path!r}: its manifest's 'attributes': expected a mapping, found {attributes!r:.80}")
-    for key in serialized_keys(parsed_data(path, data_bytes)):
+    for key in serialized_keys(data):
         if key in given:
             decoded[key] = given.pop(key)
         elif key in attributes:
@@ -388,8 +397,9 @@ def open_checkpoint(
                     f"path {label!r}: this file holds a {manifest.get('algorithm')} model; load it with "
                     f"{manifest.get('algorithm')}.load, not {cls.__name__}.load"
                 )
-            custom_objects = safe_custom_objects(label, zf, manifest, cls.policy_aliases, custom_objects)
-            check_saved_values(cls, label, zf, parsed_data(label, zf.read("data")), custom_objects)
+            data = checked_data(label, zf, manifest)
+            custom_objects = safe_custom_objects(label, data, manifest, cls.policy_aliases, custom_objects)
+            check_saved_values(cls, label, zf, data, custom_objects)
     source.seek(0)
     return label, source, manifest, written, custom_objects
 

@@ -51,6 +51,11 @@ def float32_matmul_precision(precision: str | None) -> Iterator[None]:
         th.set_float32_matmul_precision(previous)
 
 
+def is_integer(value: Any) -> bool:
+    """An integer (not a bool): what a count or a size may be."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def is_real(value: Any) -> bool:
     """A real number (not a bool, a string or a container): what a float hyperparameter may be."""
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
@@ -84,12 +89,11 @@ def check_algorithm_arguments(
 ) -> None:
     """The checks of the arguments every offline algorithm takes. A loaded zip's values go through the same ones
     (:mod:`sb3_nfhiql.common.checkpoint_checks`), so each needs its type checked, not only its range."""
-    integer = lambda v: isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))  # noqa: E731
     checks = (
         # 0 is what rl-zoo3's enjoy loads a model with (nothing is trained)
         ("learning_rate", learning_rate, callable(learning_rate) or (
             is_real(learning_rate) and 0 <= learning_rate < math.inf), "a value >= 0 or a schedule"),
-        ("batch_size", batch_size, integer(batch_size) and 1 <= batch_size <= MAX_BATCH_SIZE,
+        ("batch_size", batch_size, is_integer(batch_size) and 1 <= batch_size <= MAX_BATCH_SIZE,
          f"an integer in [1, {MAX_BATCH_SIZE}]"),
         ("max_grad_norm", max_grad_norm, max_grad_norm is None or (is_real(max_grad_norm) and max_grad_norm > 0),
          "None or a value > 0"),
@@ -100,8 +104,8 @@ def check_algorithm_arguments(
          "None or a folder"),
         ("policy_kwargs", policy_kwargs, policy_kwargs is None or isinstance(policy_kwargs, dict),
          "None or a dict of policy arguments"),
-        ("verbose", verbose, integer(verbose) and 0 <= verbose <= 2, "0, 1 or 2"),
-        ("seed", seed, seed is None or (integer(seed) and 0 <= seed < 2**32), "None or an integer in [0, 2**32)"),
+        ("verbose", verbose, is_integer(verbose) and 0 <= verbose <= 2, "0, 1 or 2"),
+        ("seed", seed, seed is None or (is_integer(seed) and 0 <= seed < 2**32), "None or an integer in [0, 2**32)"),
     )
     for name, value, ok, expected in checks:
         if not ok:
