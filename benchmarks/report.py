@@ -28,13 +28,14 @@ sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests 
 
 from value_reference import corner_margin  # noqa: E402
 
+from sb3_nfhiql.algos import ALGO_PATHS, display_name  # noqa: E402
+
 from compare import _drop, _drop_difference, _interval  # noqa: E402
 
 STUDIES = HERE / "studies"
 RECORD = HERE / "README.md"
 TASKS = ("1", "2", "3", "4", "5")
-NAMES = {"nfhiql": "NF-HIQL", "hiql": "HIQL", "gciql": "GCIQL", "gcbc": "GCBC", "nfgciql": "NF-GCIQL",
-         "gcivl": "GCIVL"}
+NAMES = {name: display_name(name) for name in ALGO_PATHS}
 
 
 def _provenance(study: str) -> str:

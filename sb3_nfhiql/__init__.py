@@ -15,21 +15,23 @@ else:
     _TORCH = True
 
 if _TORCH:
+    from sb3_nfhiql.algos import ALGO_PATHS
     from sb3_nfhiql.common import sources
     from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
     from sb3_nfhiql.common.flows import ConditionalRealNVP
     from sb3_nfhiql.common.heads import DiagGaussianHead
     from sb3_nfhiql.datasets import load_dataset
-    from sb3_nfhiql.gcbc import GCBC
-    from sb3_nfhiql.gciql import GCIQL
-    from sb3_nfhiql.gcivl import GCIVL
-    from sb3_nfhiql.hiql import HIQL
-    from sb3_nfhiql.nfgciql import NFGCIQL
-    from sb3_nfhiql.nfhiql import NFHIQL
 
     # The composition root: common/ resolves env ids and dataset names through what is installed here, so that it
     # imports nothing above itself (docs/DESIGN.md, "Layers").
     sources.install(dataset_loader="sb3_nfhiql.datasets:load_dataset", env_maker="sb3_nfhiql.envs:make_goal_env")
+
+    # Every registered algorithm is importable from the root (``from sb3_nfhiql import NFHIQL``).
+    for _module, _cls in ALGO_PATHS.values():
+        globals()[_cls] = getattr(importlib.import_module(_module), _cls)
+    ALGORITHMS: tuple[str, ...] = tuple(cls for _, cls in ALGO_PATHS.values())
+else:
+    ALGORITHMS = ()
 
 # Environment code imports MuJoCo and OGBench: loaded on first use so that training alone stays light.
 _LAZY = {
@@ -48,12 +50,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "NFHIQL",
-    "HIQL",
-    "GCIQL",
-    "NFGCIQL",
-    "GCBC",
-    "GCIVL",
+    *ALGORITHMS,
     "GoalDataset",
     "DatasetError",
     "load_dataset",

@@ -16,7 +16,18 @@ ALGO_PATHS: dict[str, tuple[str, str]] = {
     "nfgciql": ("sb3_nfhiql.nfgciql", "NFGCIQL"),
     "gcbc": ("sb3_nfhiql.gcbc", "GCBC"),
     "gcivl": ("sb3_nfhiql.gcivl", "GCIVL"),
+    "nfgcbc": ("sb3_nfhiql.nfgcbc", "NFGCBC"),
 }
+
+
+def display_name(name: str) -> str:
+    """How tables and plots name a registered algorithm: its class name, a flow variant hyphenated as the papers
+    write it (``NFHIQL`` -> ``NF-HIQL``)."""
+    key = name.lower()
+    if key not in ALGO_PATHS:
+        raise ValueError(f"algo: expected one of {sorted(ALGO_PATHS)}, found {name!r}")
+    cls = ALGO_PATHS[key][1]
+    return f"NF-{cls[2:]}" if cls.startswith("NF") and cls[2:3].isupper() else cls
 
 
 def get_algo(name: str) -> type[BaseAlgorithm]:

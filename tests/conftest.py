@@ -126,8 +126,9 @@ def policy_class(algo: type) -> type:
 
 def policy_parameters(algo: type) -> dict[str, inspect.Parameter]:
     """The named constructor parameters of ``algo``'s policy over its MRO (subclasses take ``**kwargs`` and pass
-    them on); where several ``__init__`` name one, the most derived wins (its default is the one in effect).
-    SB3's and torch's own bases are left out: the package's policies do not pass their arguments on."""
+    them on) down to the first ``__init__`` without ``**kwargs`` (its signature is complete: NF-GCBC's policy takes
+    no ``actor_head``); where several ``__init__`` name one, the most derived wins (its default is the one in
+    effect). SB3's and torch's own bases are left out: the package's policies do not pass their arguments on."""
     params: dict[str, inspect.Parameter] = {}
     for klass in policy_class(algo).__mro__:
         if klass.__module__.split(".")[0] in ("stable_baselines3", "torch", "builtins"):
@@ -135,9 +136,12 @@ def policy_parameters(algo: type) -> dict[str, inspect.Parameter]:
         init = klass.__dict__.get("__init__")
         if init is None or not inspect.isfunction(init):
             continue
-        for name, p in inspect.signature(init).parameters.items():
+        signature = inspect.signature(init).parameters
+        for name, p in signature.items():
             if name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
                 params.setdefault(name, p)
+        if not any(p.kind == p.VAR_KEYWORD for p in signature.values()):
+            break
     return params
 
 
@@ -150,11 +154,16 @@ def actor_heads(algo: type) -> list[str | None]:
 def small_policy_kwargs(algo: type, actor_head: str | None = None, **extra: Any) -> dict[str, Any]:
     """``policy_kwargs`` for a small, fast model of any algorithm, read from its policy's constructor:
     ``value_hidden=(32, 32)`` where accepted and, for every ``*actor_kwargs`` parameter, ``hidden=(32, 32)``
-    (plus ``n_couplings=2`` for flow heads). ``extra`` entries are kept where the policy accepts them."""
+    (plus ``n_couplings=2`` for flow heads, and a 32-wide context encoder where the policy's defaults have one).
+    ``extra`` entries are kept where the policy accepts them."""
     params = policy_parameters(algo)
+    # A policy that stands for a head's settings (NF-GCBC's flow) says so in ``default_actor_kwargs``.
+    defaults = getattr(policy_class(algo), "default_actor_kwargs", {})
     head = actor_head
     if head is None and "actor_head" in params:
         head = params["actor_head"].default
+    if head is None and "n_couplings" in defaults:
+        head = "flow"
     kwargs: dict[str, Any] = {}
     if actor_head is not None:
         kwargs["actor_head"] = actor_head
@@ -163,6 +172,8 @@ def small_policy_kwargs(algo: type, actor_head: str | None = None, **extra: Any)
     for name in params:
         if name == "actor_kwargs" or name.endswith("_actor_kwargs"):
             kwargs[name] = dict(hidden=SMALL_HIDDEN, **({"n_couplings": SMALL_COUPLINGS} if head == "flow" else {}))
+            if defaults.get("context_encoder"):
+                kwargs[name]["context_encoder"] = SMALL_HIDDEN[:1]
     kwargs.update({k: v for k, v in extra.items() if k in params})
     return kwargs
 

@@ -135,8 +135,22 @@ def _digest() -> str:
 
 
 def test_expected_table_is_the_old_readers_output() -> None:
-    assert sorted(_FILES) == sorted(ALGO_PATHS), "a registered algorithm has no expected resolutions"
+    assert set(_FILES) <= set(ALGO_PATHS), "an algorithm with a history left the registry"
     assert _digest() == RESOLUTIONS_SHA256
+
+
+# An algorithm added later needs no history here: its file only has to hold what every file holds.
+MAIN = f"{ENV}@main"
+
+
+@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+def test_every_registered_algorithm_has_a_complete_file(algo: str) -> None:
+    """``default``, every env id of the paper's table and the CPU entries ``train`` and ``sweep`` start from."""
+    keys = set(_file_keys(algo))
+    missing = {"default", *ENVS, f"{ENV}@cpu", MAIN} - keys
+    assert not missing, f"zoo_configs/{algo}.yml lacks {sorted(missing)}"
+    main = read_hyperparams(CONFIGS / f"{algo}.yml", ENV, get_algo(algo), "main").raw
+    assert main["eval_episodes"] == 20, "the main job evaluates 20 episodes per task, as every other file's"
 
 
 # 0.4.2: the tuned CPU entries of the two hierarchical methods (the best trial of each Optuna study in
@@ -189,7 +203,7 @@ def _file_keys(algo: str) -> list[str]:
     return list(yaml.safe_load((CONFIGS / f"{algo}.yml").read_text()))
 
 
-@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+@pytest.mark.parametrize("algo", sorted(_FILES))
 def test_shipped_files_resolve_as_before(algo: str) -> None:
     path, cls = CONFIGS / f"{algo}.yml", get_algo(algo)
     expected = shipped_resolutions(algo)
@@ -235,7 +249,7 @@ def _write(tmp_path: pathlib.Path, data: Any) -> pathlib.Path:
     return path
 
 
-@pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
+@pytest.mark.parametrize("algo", sorted(_FILES))
 def test_files_written_the_old_way_still_merge(tmp_path: pathlib.Path, algo: str) -> None:
     """The 0.4.0 layout (entries listing only their differences) gives the same resolutions as before."""
     default, per_env, presets = _FILES[algo]

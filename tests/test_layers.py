@@ -9,23 +9,34 @@ import re
 
 import pytest
 
+from sb3_nfhiql.algos import ALGO_PATHS, get_algo
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "sb3_nfhiql"
 
+# The algorithm packages come from the registry: registering one places its package in layer 3.
+ALGORITHMS = {module.split(".")[1] for module, _ in ALGO_PATHS.values()}
 # First component below sb3_nfhiql -> layer (docs/DESIGN.md, "Layers").
 LAYERS = {
     "version": 0, "common": 0,
     "formats": 1, "envs": 1,
     "datasets": 2,
-    "nfhiql": 3, "hiql": 3, "gciql": 3, "nfgciql": 3, "gcbc": 3, "gcivl": 3,
+    **dict.fromkeys(ALGORITHMS, 3),
     "evaluation": 4, "deploy": 4,
     "algos": 5, "hyperparams": 5, "cli": 5, "cli_checks": 5, "runs": 5, "run_files": 5, "rollouts": 5, "zoo": 5,
     "tune": 5,
     "__init__": 5, "__main__": 5,
 }
-ALGORITHMS = {name for name, layer in LAYERS.items() if layer == 3}
-# An algorithm package may import the one its classes subclass (SB3's DDPG(TD3) pattern), and no other.
-PARENTS = {"hiql": "nfhiql", "nfgciql": "gciql"}
+
+
+def _parents() -> dict[str, set[str]]:
+    """An algorithm package may import the packages of the registered algorithms its class subclasses (SB3's
+    DDPG(TD3) pattern), and no other."""
+    package = {get_algo(name): module.split(".")[1] for name, (module, _) in ALGO_PATHS.items()}
+    return {own: {package[base] for base in cls.__mro__[1:] if base in package} for cls, own in package.items()}
+
+
+PARENTS = _parents()
 
 
 def _component(module: str) -> str:
@@ -60,14 +71,12 @@ def test_imports_point_down(path: pathlib.Path) -> None:
         target = _component(module)
         assert LAYERS[target] <= LAYERS[own], f"{rel}:{line} imports {module} (layer {LAYERS[target]} > {LAYERS[own]})"
         if own in ALGORITHMS and target in ALGORITHMS and target != own:
-            assert PARENTS.get(own) == target, f"{rel}:{line}: algorithm {own} imports sibling {module}"
+            assert target in PARENTS[own], f"{rel}:{line}: algorithm {own} imports sibling {module}"
 
 
-def test_parents_are_real_subclasses() -> None:
-    from sb3_nfhiql.algos import get_algo
-
-    for child, parent in PARENTS.items():
-        assert issubclass(get_algo(child), get_algo(parent))
+def test_subclassed_algorithms_are_found() -> None:
+    """The derivation sees SB3's pattern where the package has it (HIQL is NF-HIQL with Gaussian heads)."""
+    assert PARENTS["hiql"] == {"nfhiql"} and PARENTS["nfgciql"] == {"gciql"} and PARENTS["nfhiql"] == set()
 
 
 def test_names_are_resolved_through_installed_sources() -> None:

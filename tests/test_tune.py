@@ -39,7 +39,7 @@ from sb3_nfhiql.tune.spaces import (  # noqa: E402
 )
 from sb3_nfhiql.tune.sweep import RUNS_FILE, sweep  # noqa: E402
 
-from conftest import point_dataset, small_policy_kwargs  # noqa: E402
+from conftest import point_dataset, policy_parameters, small_policy_kwargs  # noqa: E402
 
 # pointmaze-medium has 2-D observations, goals and actions, as the point dataset: a registered goal env whose
 # evaluation, 1 episode per task of at most 10 steps, takes a fraction of a second.
@@ -100,7 +100,8 @@ def test_every_space_builds_its_algorithm(algo, small_point_dataset) -> None:
             assert getattr(model, key) == value, key
     for head, head_kwargs in sampled.get("policy_kwargs", {}).items():
         assert getattr(model.policy, head)["n_couplings"] == head_kwargs["n_couplings"]
-        assert model.policy.value_hidden == (32, 32)  # the base's value network survives the merge
+        if "value_hidden" in kwargs["policy_kwargs"]:
+            assert model.policy.value_hidden == (32, 32)  # the base's value network survives the merge
     assert set(trial.params) >= {"learning_rate", "batch_size"}
 
 
@@ -128,7 +129,7 @@ def test_the_cpu_space_builds_its_algorithm_within_its_ranges(algo, small_point_
         sampled = get_space(algo, "cpu")(trial)
         assert sampled["batch_size"] in CPU.batch_sizes and CPU.learning_rate[0] <= sampled["learning_rate"] <= 2e-3
         pk = sampled.get("policy_kwargs", {})
-        if algo != "gcbc":  # the value network is searched for every algorithm that has one
+        if "value_hidden" in policy_parameters(get_algo(algo)):  # searched for every algorithm that has one
             assert pk["value_hidden"][0] in CPU.value_widths and len(pk["value_hidden"]) in CPU.value_depths
         heads = [pk[k] for k in ("high_actor_kwargs", "low_actor_kwargs", "actor_kwargs") if k in pk]
         for head in heads:

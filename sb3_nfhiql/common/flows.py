@@ -256,6 +256,7 @@ class ConditionalRealNVP(ConditionalHead):
     :param best_of_n_temperature: see :class:`ConditionalHead`
     :param deterministic_temperature: see :class:`ConditionalHead`
     :param seed: seed of the "random" permutations (parameters use the global RNG)
+    :param denoise: see :class:`ConditionalHead`
     """
 
     def __init__(
@@ -278,10 +279,11 @@ class ConditionalRealNVP(ConditionalHead):
         best_of_n_temperature: float = 1.0,
         deterministic_temperature: float = 0.5,
         seed: int = 0,
+        denoise: bool = False,
     ) -> None:
         super().__init__(
             dim, context_dim, noise_std, deterministic_strategy, n_samples, best_of_n_temperature,
-            deterministic_temperature,
+            deterministic_temperature, denoise,
         )
         if permutation not in PERMUTATIONS:
             raise ValueError(f"unknown permutation {permutation!r}, expected one of {PERMUTATIONS}")

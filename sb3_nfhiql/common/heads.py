@@ -47,6 +47,9 @@ class ConditionalHead(nn.Module, ABC):
     :param n_samples: number of candidates of "best_of_n"
     :param best_of_n_temperature: temperature the "best_of_n" candidates are drawn at
     :param deterministic_temperature: temperature of the "temperature" strategy
+    :param denoise: stochastic predictions (:meth:`predict_sample`) take one Tweedie step
+        ``x + noise_std^2 * grad_x log pi(x | c)``: the head models actions blurred by the target noise, and the
+        step moves a sample to the mean of the clean action given the blurred one (docs/DESIGN.md, "Target noise")
     """
 
     def __init__(
@@ -58,6 +61,7 @@ class ConditionalHead(nn.Module, ABC):
         n_samples: int = 16,
         best_of_n_temperature: float = 1.0,
         deterministic_temperature: float = 0.5,
+        denoise: bool = False,
     ) -> None:
         super().__init__()
         if dim < 1:
@@ -66,6 +70,8 @@ class ConditionalHead(nn.Module, ABC):
             raise ValueError(f"noise_std must be >= 0, got {noise_std}")
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        if not isinstance(denoise, (bool, np.bool_)):
+            raise ValueError(f"denoise: expected True or False, found {denoise!r}")
         self._check_strategy(deterministic_strategy)
         self.dim = dim
         self.context_dim = context_dim
@@ -74,6 +80,7 @@ class ConditionalHead(nn.Module, ABC):
         self.n_samples = n_samples
         self.best_of_n_temperature = float(best_of_n_temperature)
         self.deterministic_temperature = float(deterministic_temperature)
+        self.denoise = bool(denoise)
 
     @staticmethod
     def _check_strategy(strategy: str) -> None:
@@ -149,6 +156,29 @@ class ConditionalHead(nn.Module, ABC):
         :param temperature: scale of the base noise
         """
         return self.sample_and_log_prob(context, temperature)[0]
+
+    def denoised(self, x: Tensor, context: Tensor) -> Tensor:
+        """One Tweedie step ``x + noise_std^2 * grad_x log pi(x | c)`` (no gradient reaches the parameters).
+
+        Trained on targets ``a + noise_std * eps``, the head is the density of blurred actions; for that density
+        the step gives ``E[a | blurred = x]`` (Tweedie's formula), the clean action the sample most likely blurs.
+
+        :param x: ``[B, dim]`` outputs of the head
+        :param context: ``[B, context_dim]``
+        """
+        with torch.enable_grad():
+            point = x.detach().requires_grad_(True)
+            (score,) = torch.autograd.grad(self._log_prob(point, context.detach()).sum(), point)
+        return (x + self.noise_std**2 * score).detach()
+
+    def predict_sample(self, context: Tensor, temperature: float = 1.0) -> Tensor:
+        """A stochastic prediction ``[B, dim]``: a sample at ``temperature``, denoised where ``denoise`` is set.
+
+        :param context: ``[B, context_dim]``
+        :param temperature: scale of the base noise
+        """
+        x = self.sample(context, temperature)
+        return self.denoised(x, context) if self.denoise and self.noise_std > 0 else x
 
     def _candidates(self, context: Tensor, n: int, temperature: float) -> tuple[Tensor, Tensor]:
         """``n`` samples per context row, shaped ``[n, B, dim]`` and ``[n, B]``."""
@@ -236,6 +266,7 @@ class DiagGaussianHead(ConditionalHead):
     :param n_samples: see :class:`ConditionalHead`
     :param best_of_n_temperature: see :class:`ConditionalHead`
     :param deterministic_temperature: see :class:`ConditionalHead`
+    :param denoise: see :class:`ConditionalHead`
     """
 
     def __init__(
@@ -253,10 +284,11 @@ class DiagGaussianHead(ConditionalHead):
         n_samples: int = 16,
         best_of_n_temperature: float = 1.0,
         deterministic_temperature: float = 0.5,
+        denoise: bool = False,
     ) -> None:
         super().__init__(
             dim, context_dim, noise_std, deterministic_strategy, n_samples, best_of_n_temperature,
-            deterministic_temperature,
+            deterministic_temperature, denoise,
         )
         if fixed_std is not None and fixed_std <= 0 and not state_dependent_std:
             raise ValueError(f"fixed_std must be > 0 or None, got {fixed_std}")

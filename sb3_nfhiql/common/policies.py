@@ -4,7 +4,7 @@ the flat algorithms (GCBC, GCIQL, GCIVL, NF-GCIQL) build on."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -163,7 +163,7 @@ class GoalConditionedPolicy(BasePolicy):
     def _sample(self, head: ConditionalHead, context: th.Tensor, deterministic: bool) -> th.Tensor:
         if deterministic:
             return head.deterministic(context)
-        return head.sample(context, temperature=self.temperature)
+        return head.predict_sample(context, temperature=self.temperature)
 
     # ---- the NumPy spec: the deterministic policy as data, for the NumPy runtime ----------------------------
     def numpy_spec(self, copy: bool = True, *, missing: list[str] | None = None) -> NumpySpec | None:
@@ -308,6 +308,9 @@ class FlatGoalPolicy(GoalConditionedPolicy):
     :param optimizer_kwargs: its arguments
     """
 
+    #: Head arguments a subclass stands for, laid under ``actor_kwargs`` key by key (NF-GCBC's flow settings).
+    default_actor_kwargs: ClassVar[dict[str, Any]] = {}
+
     def __init__(
         self,
         observation_space: spaces.Dict,
@@ -322,8 +325,10 @@ class FlatGoalPolicy(GoalConditionedPolicy):
     ) -> None:
         if actor_head not in ACTOR_HEADS:
             raise ValueError(f"actor_head: expected one of {ACTOR_HEADS}, found {actor_head!r}")
+        if actor_kwargs is not None and not isinstance(actor_kwargs, dict):
+            raise ValueError(f"actor_kwargs: expected a dict, found {actor_kwargs!r}")
         self.actor_head = actor_head
-        self.actor_kwargs = dict(actor_kwargs or {})
+        self.actor_kwargs = {**self.default_actor_kwargs, **(actor_kwargs or {})}
         super().__init__(
             observation_space,
             action_space,

@@ -85,6 +85,7 @@ def builtin_dataset_path(
     cache_dir: str | os.PathLike | None = None,
     n_workers: int = 1,
     verbose: int = 1,
+    part_size: int | None = None,
 ) -> pathlib.Path:
     """Path of a built-in dataset file in OGBench's npz format, generating it on first use.
 
@@ -96,6 +97,8 @@ def builtin_dataset_path(
     :param cache_dir: cache folder (default: ``$SB3_NFHIQL_DATA_DIR`` or ``~/.cache/sb3_nfhiql/datasets``)
     :param n_workers: processes used when generating
     :param verbose: 0 silent; 1 a message and a progress bar when generating
+    :param part_size: episodes per resumable part (default: 100 for a manipulation dataset, whose 1000 episodes
+        take about an hour on one core; one part for a point maze)
     :return: path of the ``.npz`` file
     """
     filename = builtin_dataset_filename(name, split, num_episodes, episode_length, seed)
@@ -119,6 +122,7 @@ def builtin_dataset_path(
         split=split,
         n_workers=n_workers,
         progress_bar=verbose >= 1,
+        part_size=part_size if part_size is not None else (None if name.startswith("pointmaze") else 100),
     )
     if verbose >= 1:
         elapsed = time.perf_counter() - start

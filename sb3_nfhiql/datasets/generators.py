@@ -279,6 +279,7 @@ def collect_episodes(
     progress_bar: bool = True,
     chunk_size: int | None = None,
     mp_context: str | None = None,
+    first_episode: int = 0,
     **kwargs: Any,
 ) -> dict[str, np.ndarray]:
     """Collect episodes with OGBench's scripted oracles and return the concatenated arrays.
@@ -292,6 +293,7 @@ def collect_episodes(
     :param progress_bar: show a tqdm bar (episodes)
     :param chunk_size: episodes per task sent to a worker (default: a few tasks per worker)
     :param mp_context: multiprocessing start method for the workers (default: the platform's)
+    :param first_episode: index of the first episode (a later part of a dataset: episodes are seeded by index)
     :param kwargs: generator options: ``noise`` (and ``direct_in_goal_cell`` for point mazes; ``noise_smoothing``
         for manipulation)
     """
@@ -303,12 +305,15 @@ def collect_episodes(
         raise ValueError(f"split: expected one of {sorted(SPLIT_CODES)}, found {split!r}")
     if num_episodes < 1 or episode_length < 2:
         raise ValueError(f"expected num_episodes >= 1 and episode_length >= 2, found {num_episodes}, {episode_length}")
+    if first_episode < 0:
+        raise ValueError(f"first_episode: expected >= 0, found {first_episode}")
     env_id = dataset_name_to_env_id(env_id)
     kind = _kind(env_id)
     n_workers = max(1, int(n_workers))
     if chunk_size is None:
         chunk_size = max(1, min(50 if kind == "pointmaze" else 10, -(-num_episodes // (4 * n_workers))))
-    chunks = [list(range(s, min(s + chunk_size, num_episodes))) for s in range(0, num_episodes, chunk_size)]
+    end = first_episode + num_episodes
+    chunks = [list(range(s, min(s + chunk_size, end))) for s in range(first_episode, end, chunk_size)]
     results: list[list[dict[str, np.ndarray]] | None] = [None] * len(chunks)
     bar = tqdm(total=num_episodes, desc=f"{env_id} ({split})", unit="ep", disable=not progress_bar)
     try:
@@ -363,9 +368,14 @@ def generate_dataset(
     split: str = "train",
     n_workers: int = 1,
     progress_bar: bool = True,
+    part_size: int | None = None,
     **kwargs: Any,
 ) -> pathlib.Path:
     """Generate an OGBench-format ``.npz`` dataset file (see the module docstring).
+
+    With ``part_size``, episodes are generated ``part_size`` at a time into a ``.<name>.parts`` folder beside
+    ``path``, each part written atomically; a run that stops (a crash, a killed session) resumes from the parts
+    already there. The result is the same file as one run (each episode is seeded by its index alone).
 
     :param name: OGBench dataset name or env id (``pointmaze-medium-navigate-v0``, ``cube-single-play-v0``, ...)
     :param path: output file
@@ -375,22 +385,55 @@ def generate_dataset(
     :param split: ``"train"`` or ``"val"`` (different episode seeds)
     :param n_workers: number of processes
     :param progress_bar: show a tqdm bar
+    :param part_size: episodes per resumable part (default: one part, nothing kept on a stop)
     :param kwargs: generator options, see :func:`collect_episodes`
     :return: the written path
     """
     if num_episodes is None:
         num_episodes = DEFAULT_NUM_EPISODES[split]
-    arrays = collect_episodes(
-        name,
-        num_episodes,
-        episode_length,
-        seed=seed,
-        split=split,
-        n_workers=n_workers,
-        progress_bar=progress_bar,
-        **kwargs,
-    )
-    return save_npz_atomic(path, arrays)
+    if part_size is None:
+        part_size = num_episodes
+    from sb3_nfhiql.common.utils import is_integer
+
+    if not (is_integer(part_size) and part_size >= 1):
+        raise ValueError(f"part_size: expected a positive integer, found {part_size!r}")
+    path = pathlib.Path(path)
+    parts_dir = path.with_name(f".{path.name}.parts")
+    starts = range(0, num_episodes, part_size)
+    if len(starts) == 1:
+        arrays = collect_episodes(
+            name, num_episodes, episode_length, seed=seed, split=split, n_workers=n_workers,
+            progress_bar=progress_bar, **kwargs,
+        )
+        return save_npz_atomic(path, arrays)
+    # The part names carry every setting, so a folder left by another size or seed is never mixed in.
+    tag = f"{episode_length}-s{seed}-{split}-" + "-".join(f"{k}{v}" for k, v in sorted(kwargs.items()))
+    parts = []
+    for start in starts:
+        count = min(part_size, num_episodes - start)
+        part = parts_dir / f"{tag}-{start:07d}+{count}.npz"
+        if not part.is_file():
+            if progress_bar:
+                print(f"{path.name}: episodes {start}-{start + count - 1} of {num_episodes}")
+            arrays = collect_episodes(
+                name, count, episode_length, seed=seed, split=split, n_workers=n_workers,
+                progress_bar=progress_bar, first_episode=start, **kwargs,
+            )
+            save_npz_atomic(part, arrays)
+        parts.append(part)
+    loaded = []
+    for part in parts:
+        with np.load(part) as f:
+            loaded.append({k: f[k] for k in f.files})
+    save_npz_atomic(path, {k: np.concatenate([p[k] for p in loaded]) for k in loaded[0]})
+    for part in parts:
+        part.unlink()
+    try:
+        parts_dir.rmdir()
+    except OSError:  # a part of another size or seed is still there: not ours to delete
+        pass
+    return path
+
 
 
 def generate_pointmaze_dataset(
