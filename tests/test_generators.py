@@ -225,3 +225,40 @@ def test_minari_pointmaze_trains_with_a_goal_subspace(tmp_path):
     result = evaluate_goal_reaching(model, "PointMaze_UMaze-v3", task_ids=(1,), episodes_per_task=1,
                                     env_kwargs=dict(max_episode_steps=10))
     assert result.successes.shape == (1, 1)
+
+
+def test_generation_in_parts_resumes_and_gives_the_same_file(tmp_path, monkeypatch):
+    """Parts concatenate to the one-run file; a stopped run (here: a part that fails) keeps the finished parts, and
+    the next run generates only what is missing, then removes the parts."""
+    from sb3_nfhiql.datasets import generators
+
+    whole = generators.generate_dataset("pointmaze-medium-navigate-v0", tmp_path / "whole.npz", 7, 20,
+                                        progress_bar=False)
+    calls = []
+    real = generators.collect_episodes
+
+    def failing_third_part(*args, first_episode=0, **kwargs):
+        calls.append(first_episode)
+        if first_episode == 6 and len(calls) == 3:
+            raise KeyboardInterrupt  # the session ends
+        return real(*args, first_episode=first_episode, **kwargs)
+
+    monkeypatch.setattr(generators, "collect_episodes", failing_third_part)
+    target = tmp_path / "parts.npz"
+    with pytest.raises(KeyboardInterrupt):
+        generators.generate_dataset("pointmaze-medium-navigate-v0", target, 7, 20, progress_bar=False, part_size=3)
+    assert not target.exists() and len(list((tmp_path / ".parts.npz.parts").iterdir())) == 2
+    generators.generate_dataset("pointmaze-medium-navigate-v0", target, 7, 20, progress_bar=False, part_size=3)
+    assert calls == [0, 3, 6, 6]  # the resumed run made only the missing part
+    with np.load(whole) as a, np.load(target) as b:
+        assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert not (tmp_path / ".parts.npz.parts").exists()
+
+
+@pytest.mark.parametrize("part_size", [0, 2.5, True])
+def test_part_size_is_checked(tmp_path, part_size):
+    from sb3_nfhiql.datasets.generators import generate_dataset
+
+    with pytest.raises(ValueError, match="part_size: expected a positive integer"):
+        generate_dataset("pointmaze-medium-navigate-v0", tmp_path / "x.npz", 4, 20, progress_bar=False,
+                         part_size=part_size)
