@@ -10,6 +10,7 @@ import torch as th
 from scipy.stats import spearmanr
 
 from sb3_nfhiql import GCBC, GCIQL, GCIVL, NFGCIQL, ConditionalRealNVP, DiagGaussianHead
+from sb3_nfhiql.gciql.gciql import ddpgbc_loss
 
 from conftest import point_dataset
 
@@ -57,6 +58,32 @@ def test_gciql_losses_logged_and_target_critic_only_polyak(small_point_dataset) 
     for q0, qt, q in zip(start, p.target_critic.parameters(), p.critic.parameters()):
         th.testing.assert_close(qt, 0.9 * q0 + 0.1 * q)
     assert not all(th.equal(q0, qt) for q0, qt in zip(start, p.target_critic.parameters()))
+
+
+def test_ddpgbc_terms_and_where_their_gradients_go(small_point_dataset) -> None:
+    """The Q term is ``-mean(q) / mean(|q|)`` at the clipped mean action and moves the actor only; the BC term is
+    ``-alpha * mean(log pi(a))``; the logged loss is their sum."""
+    model = GCIQL(dataset=small_point_dataset, batch_size=32, seed=0, alpha=2.5, actor_loss="ddpgbc",
+                  policy_kwargs=dict(value_hidden=(32, 32), actor_kwargs=GAUSSIAN))
+    model.learn(1)  # builds the sampler
+    p = model.policy
+    batch = model.sampler.sample(32)
+    s, g = p.scale_obs(batch.observations), p.scale_goal(batch.actor_goals)
+    context = p.actor_context(s, g)
+    q_loss, bc_loss = ddpgbc_loss(p, s, g, context, batch.actions, 2.5)
+    with th.no_grad():
+        mu = p.actor.deterministic(context, strategy="zero").clamp(-1, 1)
+        q = p.q_values(s, mu, g).min(dim=0).values
+        th.testing.assert_close(q_loss, -q.mean() / (q.abs().mean() + 1e-6))
+    p.actor.eval()  # no target noise: the log-density of the dataset actions exactly
+    th.testing.assert_close(bc_loss, -2.5 * p.actor.log_prob(batch.actions, context).mean().detach(), rtol=1e-5,
+                            atol=1e-5)
+    p.zero_grad(set_to_none=True)
+    q_loss.backward()
+    assert all(q.grad is None for q in p.critic.parameters()), "the Q term must not move the critic"
+    assert any(q.grad is not None and q.grad.abs().sum() > 0 for q in p.actor.parameters())
+    info = model.train_step()
+    th.testing.assert_close(info["actor/actor_loss"], info["actor/q_loss"] + info["actor/bc_loss"])
 
 
 def test_gciql_value_ranks_goals_by_distance(maze_like_dataset) -> None:
@@ -129,6 +156,8 @@ def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:
                 (dict(policy_kwargs=dict(actor_head="diffusion")), "actor_head"),
             ]
         ],
+        (GCIQL, dict(actor_loss="ddpg"), "actor_loss"),
+        (NFGCIQL, dict(actor_loss=None), "actor_loss"),
         (GCBC, dict(discount=0.0), "discount"),
         (GCBC, dict(batch_size=1.5), "batch_size"),
         (GCBC, dict(actor_p_trajgoal=0.5), "actor_p_trajgoal"),

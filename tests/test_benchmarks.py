@@ -238,3 +238,24 @@ def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
     assert "--precisions bf16: " in capsys.readouterr().err
     with pytest.raises(ValueError, match="--entry: expected an env id of"):
         step_limit.env_widths("humanoidmaze-medium-navigate-v0")
+
+
+def test_parity_runner_trains_evaluates_and_skips_finished_runs(tmp_path, monkeypatch, capsys) -> None:
+    """Our side of benchmarks/ogbench_parity.py (OGBench's needs its JAX venv): one row per run with the curve at
+    every evaluation step, skipped when run again with the same settings, and a report row."""
+    import ogbench_parity
+
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
+    out = tmp_path / "parity"
+    argv = ["--ogbench", str(tmp_path), "--venv", str(tmp_path), "--sides", "ours", "--env",
+            "pointmaze-medium-navigate-v0", "--algos", "gcbc", "--seeds", "0", "--steps", "4", "--eval-at", "2", "4",
+            "--eval-episodes", "1", "--max-episode-steps", "5", "--dataset-episodes", "2", "--batch-size", "8",
+            "--hidden", "8", "--out", str(out)]
+    ogbench_parity.main(argv)
+    rows = ogbench_parity.read_runs(out / "runs.jsonl")
+    assert len(rows) == 1 and [p["step"] for p in rows[0]["curve"]] == [2, 4]
+    assert len(rows[0]["curve"][0]["tasks"]) == 5 and rows[0]["ours"]["batch_size"] == 8
+    ogbench_parity.main(argv)
+    assert "skip ours gcbc seed 0" in capsys.readouterr().out
+    assert len(ogbench_parity.read_runs(out / "runs.jsonl")) == 1
+    assert "| gcbc | ours | 0 |" in (out / "report.md").read_text()

@@ -17,6 +17,32 @@ from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.gciql.policies import GCIQLPolicy
 
 SelfGCIQL = TypeVar("SelfGCIQL", bound="GCIQL")
+ACTOR_LOSSES = ("awr", "ddpgbc")
+
+
+def ddpgbc_loss(policy: GCIQLPolicy, obs: th.Tensor, goal: th.Tensor, context: th.Tensor, actions: th.Tensor,
+                alpha: float) -> tuple[th.Tensor, th.Tensor]:
+    """DDPG+BC's two terms, ``-mean(q) / mean(|q|)`` and ``-alpha * mean(log pi(a | s, g))``, each a scalar.
+
+    ``q = min_i Q_i(s, clip(mu), g)`` on the online critic with its parameters held fixed (OGBench evaluates it
+    outside the differentiated parameters): the Q term moves the actor, never the critic.
+
+    :param policy: the GCIQL policy
+    :param obs: scaled observations ``(B, obs_dim)``
+    :param goal: scaled actor goals ``(B, goal_dim)``
+    :param context: the actor's context of ``obs`` and ``goal``
+    :param actions: dataset actions ``(B, action_dim)``
+    :param alpha: the behaviour-cloning weight
+    """
+    mu = policy.actor.deterministic(context, strategy="zero").clamp(-1.0, 1.0)
+    fixed = {name: value.detach() for name, value in policy.critic.named_parameters()}
+    q = th.func.functional_call(policy.critic, fixed, (th.cat([obs, mu, goal], dim=-1),)).squeeze(-1).min(dim=0).values
+    log_prob = policy.actor.log_prob(actions, context)
+    if q.shape != (obs.shape[0],) or log_prob.shape != q.shape:
+        raise ValueError(f"ddpgbc_loss: expected q and log_prob of shape ({obs.shape[0]},), found "
+                         f"{tuple(q.shape)} and {tuple(log_prob.shape)}")
+    q_loss = -q.mean() / (q.abs().mean().detach() + 1e-6)
+    return q_loss, -alpha * log_prob.mean()
 
 
 class GCIQL(OfflineGoalAlgorithm):
@@ -24,11 +50,16 @@ class GCIQL(OfflineGoalAlgorithm):
 
     - value: ``L_V = mean(|tau - 1(q - V < 0)| * (q - V(s, g))^2)``, ``q = min_i Q_target_i(s, a, g)``;
     - critic: ``L_Q = sum_i mean((Q_i(s, a, g) - (r + gamma * mask * V(s', g)))^2)``;
-    - actor: ``L_pi = -mean(w * log pi(a | s, g_a))``, ``w = min(exp(alpha * (min_i Q_i(s, a, g_a) - V(s, g_a))), 100)``
-      (online critic, no gradient; ``g_a`` are the actor goals).
+    - actor, ``actor_loss="awr"``: ``L_pi = -mean(w * log pi(a | s, g_a))``,
+      ``w = min(exp(alpha * (min_i Q_i(s, a, g_a) - V(s, g_a))), 100)`` (online critic, no gradient; ``g_a`` are the
+      actor goals);
+    - actor, ``actor_loss="ddpgbc"`` (OGBench's default): ``L_pi = -mean(q) / mean(|q|) - alpha * mean(log pi(a | s,
+      g_a))`` with ``q = min_i Q_i(s, clip(mu(s, g_a)), g_a)``, ``mu`` the head's ``"zero"`` output (a Gaussian's
+      mean); the gradient of ``q`` reaches the actor only, and the scale ``mean(|q|)`` none.
 
-    OGBench's ``gciql`` uses expectile 0.9 and a DDPG+BC actor; this class follows the paper's NF-GCIQL (AWR actor)
-    and the package's expectile default 0.7 (pass ``expectile=0.9`` for OGBench's value).
+    OGBench's ``gciql`` uses expectile 0.9 and DDPG+BC (``alpha`` 1.0 on cube and scene, 0.3 on antmaze); this class
+    defaults to the paper's NF-GCIQL (AWR actor) and the package's expectile 0.7 (pass ``expectile=0.9,
+    actor_loss="ddpgbc"`` for OGBench's).
 
     :param policy: ``"MultiInputPolicy"`` or a policy class
     :param env: optional goal env with Dict observations; training needs none
@@ -38,7 +69,8 @@ class GCIQL(OfflineGoalAlgorithm):
     :param discount: ``gamma``
     :param tau: Polyak rate of the target critic
     :param expectile: ``tau`` of expectile regression (0.5 is mean regression)
-    :param alpha: AWR inverse temperature of the actor
+    :param alpha: AWR inverse temperature of the actor, or DDPG+BC's behaviour-cloning weight
+    :param actor_loss: ``"awr"`` or ``"ddpgbc"``
     :param value_p_curgoal: share of value goals equal to the current state
     :param value_p_trajgoal: share of value goals from the same trajectory (geometric offset)
     :param value_p_randomgoal: share of value goals drawn from the whole dataset
@@ -75,6 +107,7 @@ class GCIQL(OfflineGoalAlgorithm):
         tau: float = 0.005,
         expectile: float = 0.7,
         alpha: float = 3.0,
+        actor_loss: str = "awr",
         value_p_curgoal: float = 0.2,
         value_p_trajgoal: float = 0.5,
         value_p_randomgoal: float = 0.3,
@@ -98,6 +131,8 @@ class GCIQL(OfflineGoalAlgorithm):
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
         check_non_negative(alpha=alpha)
+        if actor_loss not in ACTOR_LOSSES:
+            raise ValueError(f"actor_loss: expected one of {ACTOR_LOSSES}, found {actor_loss!r}")
         sampling = GoalSampling(
             discount=discount,
             value_p_curgoal=value_p_curgoal,
@@ -129,6 +164,7 @@ class GCIQL(OfflineGoalAlgorithm):
             precision=precision,
         )
         self.discount, self.tau, self.expectile, self.alpha = discount, tau, expectile, alpha
+        self.actor_loss = actor_loss
         if _init_setup_model:
             self._setup_model()
 
@@ -155,7 +191,14 @@ class GCIQL(OfflineGoalAlgorithm):
         value_loss = (expectile_weight(value_diff, self.expectile) * value_diff.square()).mean()
         q = p.q_values(s, a, g_value)
         critic_loss = (q - q_backup).square().mean(dim=-1).sum()
-        actor_loss = awr_loss(p.actor.log_prob(a, p.actor_context(s, g_actor)), weights)
+        context = p.actor_context(s, g_actor)
+        if self.actor_loss == "awr":
+            actor_loss = awr_loss(p.actor.log_prob(a, context), weights)
+            actor_terms = weight_stats(weights, MAX_AWR_WEIGHT)
+        else:
+            q_loss, bc_loss = ddpgbc_loss(p, s, g_actor, context, a, self.alpha)
+            actor_loss = q_loss + bc_loss
+            actor_terms = {"q_loss": q_loss.detach(), "bc_loss": bc_loss.detach()}
 
         info = {
             **prefixed(
@@ -168,7 +211,7 @@ class GCIQL(OfflineGoalAlgorithm):
                     "actor_loss": actor_loss.detach(),
                     "adv_mean": adv.mean(),
                     "adv_std": adv.std(),
-                    **weight_stats(weights, MAX_AWR_WEIGHT),
+                    **actor_terms,
                     "max_log_scale": p.actor.max_log_scale(),
                 },
             ),
