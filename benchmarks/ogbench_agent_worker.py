@@ -19,7 +19,6 @@ Like ``ogbench_worker.py`` it imports only NumPy, JAX and OGBench's ``impls/`` (
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import pathlib
 import sys
@@ -27,20 +26,9 @@ import time
 from typing import Any
 
 from ogbench_value_worker import transitions
-from ogbench_worker import pin_cpus, run_protocol, send
+from ogbench_worker import configured, load_agent, pin_cpus, run_protocol, send
 
 AGENTS = {"gcbc": "GCBCAgent", "gciql": "GCIQLAgent", "gcivl": "GCIVLAgent", "hiql": "HIQLAgent"}
-
-
-def load_agent_module(impls: pathlib.Path, name: str) -> Any:
-    """``impls/agents/<name>.py`` by file path (``agents/__init__`` would import every agent)."""
-    sys.path.insert(0, str(impls))
-    spec = importlib.util.spec_from_file_location(f"ogbench_agents_{name}", impls / "agents" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # flax's dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
 
 
 def serve(args: argparse.Namespace, out: Any) -> None:
@@ -48,16 +36,10 @@ def serve(args: argparse.Namespace, out: Any) -> None:
     import jax
     import numpy as np
 
-    module = load_agent_module(pathlib.Path(args.impls), args.agent)
+    module = load_agent(pathlib.Path(args.impls), args.agent)
     from utils import datasets  # OGBench's impls/utils
 
-    config = module.get_config()
-    overrides = json.loads(args.config)
-    unknown = sorted(set(overrides) - set(config))
-    if unknown:
-        raise KeyError(f"config keys OGBench's {args.agent} does not have: {unknown}")
-    for key, value in overrides.items():
-        config[key] = tuple(value) if isinstance(value, list) else value
+    config = configured(module, args.config)
     np.random.seed(args.seed)  # their samplers draw from NumPy's global generator, as impls/main.py seeds it
     dataset_class = getattr(datasets, config["dataset_class"])
     dataset = dataset_class(datasets.Dataset.create(**transitions(pathlib.Path(args.dataset))), config)

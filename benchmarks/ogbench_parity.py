@@ -24,18 +24,14 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import subprocess
 import sys
-import tempfile
 import time
 from typing import Any
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from ogbench_worker import PREFIX  # noqa: E402
-
-from ogbench_reference import impls_error, resolve_impls, venv_error, venv_python, worker_env  # noqa: E402
+from ogbench_reference import WorkerProcess, impls_error, resolve_impls, venv_error, venv_python  # noqa: E402
 
 WORKER = HERE / "ogbench_agent_worker.py"
 ALGOS = ("gciql", "gcivl", "hiql", "gcbc")
@@ -72,55 +68,25 @@ class WorkerPolicy:
     """OGBench's agent in its venv, with SB3's ``predict`` (what :func:`evaluate_goal_reaching` calls)."""
 
     def __init__(self, algo: str, seed: int, dataset: pathlib.Path, args: argparse.Namespace) -> None:
-        self.stderr = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a full pipe would stall the worker
-        command = [str(venv_python(args.venv)), str(WORKER), "--impls", str(args.impls), "--agent", algo,
-                   "--dataset", str(dataset), "--config", json.dumps(ogbench_config(algo, args)), "--seed", str(seed),
-                   "--threads", "1"]
-        self.proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
-                                     text=True, env=worker_env(1))
-        self.ready = self._receive("ready")
-
-    def _receive(self, event: str) -> dict[str, Any]:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            if line.startswith(PREFIX):
-                message = json.loads(line[len(PREFIX):])
-                if message.get("event") == "error":
-                    raise RuntimeError(f"the JAX worker failed: {message.get('message')}\n{self._tail()}")
-                if message.get("event") == event:
-                    return message
-        raise RuntimeError(f"the JAX worker exited (status {self.proc.wait()}) before {event!r}:\n{self._tail()}")
-
-    def _tail(self, chars: int = 3000) -> str:
-        self.stderr.seek(0)
-        return self.stderr.read()[-chars:]
-
-    def _send(self, message: dict[str, Any], event: str) -> dict[str, Any]:
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(json.dumps(message) + "\n")
-        self.proc.stdin.flush()
-        return self._receive(event)
+        self.worker = WorkerProcess(
+            [str(venv_python(args.venv)), str(WORKER), "--impls", str(args.impls), "--agent", algo, "--dataset",
+             str(dataset), "--config", json.dumps(ogbench_config(algo, args)), "--seed", str(seed), "--threads", "1"],
+            threads=1)
 
     def train(self, steps: int) -> float:
         """``steps`` more updates; the worker's training seconds so far."""
-        return self._send({"cmd": "train", "steps": steps}, "trained")["seconds"]
+        return self.worker.request(json.dumps({"cmd": "train", "steps": steps}), "trained")["seconds"]
 
     def predict(self, observation: dict[str, Any], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, Any]:
         import numpy as np
 
-        reply = self._send({"cmd": "act", "observations": np.asarray(observation["observation"]).tolist(),
-                            "goals": np.asarray(observation["desired_goal"]).tolist()}, "actions")
-        return np.asarray(reply["actions"], np.float32), state
+        message = {"cmd": "act", "observations": np.asarray(observation["observation"]).tolist(),
+                   "goals": np.asarray(observation["desired_goal"]).tolist()}
+        return np.asarray(self.worker.request(json.dumps(message), "actions")["actions"], np.float32), state
 
     def close(self) -> None:
-        try:
-            if self.proc.poll() is None and self.proc.stdin is not None:
-                self.proc.stdin.write("quit\n")
-                self.proc.stdin.close()
-            self.proc.wait(timeout=30)
-        except (OSError, subprocess.TimeoutExpired):
-            self.proc.kill()
+        self.worker.close()
 
 
 class OurPolicy:

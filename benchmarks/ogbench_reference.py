@@ -154,13 +154,11 @@ def worker_env(threads: int) -> dict[str, str]:
     return env
 
 
-class Worker:
-    """benchmarks/ogbench_worker.py in the venv's Python, one JSON line per request."""
+class WorkerProcess:
+    """A worker script in the venv's Python: requests on stdin, one ``PREFIX``-tagged JSON line per reply."""
 
-    def __init__(self, python: pathlib.Path, impls: pathlib.Path, threads: int, steps: int, warmup: int) -> None:
+    def __init__(self, command: list[str], threads: int) -> None:
         self.stderr = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a full pipe would stall the worker
-        command = [str(python), str(WORKER), "--impls", str(impls), "--threads", str(threads), "--steps", str(steps),
-                   "--warmup", str(warmup)]
         self.proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
                                      text=True, env=worker_env(threads))
         self.ready = self.receive("ready")
@@ -184,11 +182,12 @@ class Worker:
         self.stderr.seek(0)
         return self.stderr.read()[-chars:]
 
-    def round(self) -> dict[str, Any]:
+    def request(self, line: str, event: str) -> dict[str, Any]:
+        """Send one line, return the reply ``event``."""
         assert self.proc.stdin is not None
-        self.proc.stdin.write("round\n")
+        self.proc.stdin.write(line + "\n")
         self.proc.stdin.flush()
-        return self.receive("round")
+        return self.receive(event)
 
     def close(self) -> None:
         try:
@@ -198,14 +197,17 @@ class Worker:
             self.proc.wait(timeout=30)
         except (OSError, subprocess.TimeoutExpired):
             self.proc.kill()
-            self.proc.wait()
-        self.stderr.close()
 
-    def __enter__(self) -> Worker:
-        return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+class Worker(WorkerProcess):
+    """benchmarks/ogbench_worker.py: timed rounds of OGBench's HIQL update."""
+
+    def __init__(self, python: pathlib.Path, impls: pathlib.Path, threads: int, steps: int, warmup: int) -> None:
+        super().__init__([str(python), str(WORKER), "--impls", str(impls), "--threads", str(threads), "--steps",
+                          str(steps), "--warmup", str(warmup)], threads)
+
+    def round(self) -> dict[str, Any]:
+        return self.request("round", "round")
 
 
 def build_ours(algo: str, precision: str) -> Any:

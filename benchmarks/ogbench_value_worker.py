@@ -23,7 +23,7 @@ import pathlib
 import time
 from typing import Any
 
-from ogbench_worker import load_hiql, pin_cpus, run_protocol, send
+from ogbench_worker import configured, load_hiql, pin_cpus, run_protocol, send
 
 
 def transitions(path: pathlib.Path) -> dict[str, Any]:
@@ -49,13 +49,8 @@ def train(args: argparse.Namespace, out: Any) -> None:
     hiql = load_hiql(pathlib.Path(args.impls))
     from utils.datasets import Dataset, HGCDataset  # OGBench's impls/utils
 
-    config = hiql.get_config()
+    config = configured(hiql, args.config)
     overrides = json.loads(args.config)
-    unknown = sorted(set(overrides) - set(config))
-    if unknown:
-        raise KeyError(f"config keys OGBench's HIQL does not have: {unknown}")
-    for key, value in overrides.items():
-        config[key] = tuple(value) if isinstance(value, list) else value
     np.random.seed(args.seed)  # their sampler draws from NumPy's global generator, as impls/main.py seeds it
     fields = transitions(pathlib.Path(args.dataset))
     points = json.loads(args.points)

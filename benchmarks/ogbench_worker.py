@@ -41,16 +41,34 @@ def pin_cpus(threads: int) -> list[int]:
     return cpus
 
 
-def load_hiql(impls: pathlib.Path) -> Any:
-    """``impls/agents/hiql.py`` as a module. By file path: ``agents/__init__`` would import every other agent too.
-    ``impls`` goes on ``sys.path`` because hiql.py imports ``utils.encoders`` etc. (``utils/__init__`` is empty)."""
+def load_agent(impls: pathlib.Path, name: str) -> Any:
+    """``impls/agents/<name>.py`` as a module. By file path: ``agents/__init__`` would import every other agent too.
+    ``impls`` goes on ``sys.path`` because the agents import ``utils.encoders`` etc. (``utils/__init__`` is empty)."""
     sys.path.insert(0, str(impls))
-    spec = importlib.util.spec_from_file_location("ogbench_agents_hiql", impls / "agents" / "hiql.py")
+    spec = importlib.util.spec_from_file_location(f"ogbench_agents_{name}", impls / "agents" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # flax's dataclasses look their module up by name
     spec.loader.exec_module(module)
     return module
+
+
+def load_hiql(impls: pathlib.Path) -> Any:
+    """``impls/agents/hiql.py`` (see :func:`load_agent`)."""
+    return load_agent(impls, "hiql")
+
+
+def configured(module: Any, overrides_json: str) -> Any:
+    """The agent module's ``get_config()`` with the JSON overrides laid over it (lists become tuples); a key the
+    config does not have is refused."""
+    config = module.get_config()
+    overrides = json.loads(overrides_json)
+    unknown = sorted(set(overrides) - set(config))
+    if unknown:
+        raise KeyError(f"config keys {config['agent_name']} does not have: {unknown}")
+    for key, value in overrides.items():
+        config[key] = tuple(value) if isinstance(value, list) else value
+    return config
 
 
 def synthetic_episodes(obs_dim: int, act_dim: int, episodes: int, length: int, seed: int) -> dict[str, Any]:

@@ -242,6 +242,37 @@ def time_budget() -> str:
     return "\n".join(lines) + "\n" + _provenance("time_budget")
 
 
+def parity() -> str:
+    """Ours beside OGBench's JAX agents on the manipulation tasks: same data, sizes, settings, steps, episodes."""
+    folder = STUDIES / "ogbench_parity"
+    runs = [r for path in sorted(folder.glob("*/runs.jsonl")) for r in _jsonl(path)]
+    if not runs:
+        return "*Not measured yet.*\n" + _provenance("ogbench_parity")
+    lines = []
+    for env in dict.fromkeys(r["env"] for r in runs):
+        mine = [r for r in runs if r["env"] == env]
+        steps = sorted({p["step"] for r in mine for p in r["curve"]})
+        settings = mine[0]["ours"] or mine[0]["ogbench"]
+        lines += [f"**{env}** (batch {settings['batch_size']}, {mine[0]['eval_episodes']} episodes per task)", "",
+                  "| method | side | " + " | ".join(f"{s // 1000}k" for s in steps)
+                  + " | last three (per seed) | s per 1k steps |", "|---|---|" + "---|" * (len(steps) + 2)]
+        for algo in dict.fromkeys(r["algo"] for r in mine):
+            for side, label in (("ours", "ours"), ("ogbench", "OGBench JAX")):
+                group = sorted((r for r in mine if (r["algo"], r["side"]) == (algo, side)), key=lambda r: r["seed"])
+                if not group:
+                    continue
+                cells = []
+                for step in steps:
+                    values = [p["overall"] for r in group for p in r["curve"] if p["step"] == step]
+                    cells.append(f"{statistics.mean(values):.1f}" if values else "-")
+                finals = [statistics.mean(p["overall"] for p in r["curve"][-3:]) for r in group]
+                speed = statistics.mean(r["curve"][-1]["train_seconds"] / r["steps"] * 1000 for r in group)
+                lines.append(f"| {NAMES[algo]} | {label} | " + " | ".join(cells) + f" | {_mean_std(finals)} "
+                             f"({', '.join(f'{f:.0f}' for f in finals)}) | {speed:.1f} |")
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n" + _provenance("ogbench_parity")
+
+
 def summary() -> str:
     """The package README's one table: each question's current figure, with a link to its study."""
     link = "[{0}](benchmarks/studies/{0}/)".format
@@ -295,7 +326,7 @@ def summary() -> str:
 
 SECTIONS: dict[str, Callable[[], str]] = {
     "main_job": main_job, "learning": learning, "data": data_question, "budget": time_budget,
-    "value": value_reference, "speed": speed, "summary": summary,
+    "value": value_reference, "speed": speed, "parity": parity, "summary": summary,
 }
 # Which blocks each committed file holds.
 RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "value", "speed"], HERE.parent / "README.md": ["summary"]}
