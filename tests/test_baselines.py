@@ -168,3 +168,21 @@ def test_gcbc_action_points_toward_the_goal(maze_like_dataset) -> None:
 def test_bad_arguments_are_named(cls, kwargs, field, small_point_dataset) -> None:
     with pytest.raises(ValueError, match=field):
         cls(dataset=small_point_dataset, **kwargs)
+
+
+def test_named_flat_losses_against_hand_computation() -> None:
+    """GCIQL's value and critic losses and GCBC's likelihood, by hand on 3 rows; a (B, 1) input is refused."""
+    from sb3_nfhiql.common.losses import bc_loss, iql_value_loss, td_critic_loss
+
+    v, target_q = th.tensor([0.0, -1.0, -2.0]), th.tensor([-1.0, -1.0, 0.0])
+    # diffs -1, 0, +2 with expectile 0.9: weights 0.1, 0.9, 0.9
+    th.testing.assert_close(iql_value_loss(v, target_q, 0.9), th.tensor((0.1 * 1 + 0.9 * 0 + 0.9 * 4) / 3))
+    q, backup = th.tensor([[1.0, 2.0, 3.0], [0.0, 2.0, 5.0]]), th.tensor([1.0, 1.0, 1.0])
+    th.testing.assert_close(td_critic_loss(q, backup), th.tensor((0 + 1 + 4) / 3 + (1 + 1 + 16) / 3))
+    th.testing.assert_close(bc_loss(th.tensor([-1.0, -2.0, -3.0])), th.tensor(2.0))
+    with pytest.raises(ValueError, match=r"target_q: expected the same shape \(B,\)"):
+        iql_value_loss(v.unsqueeze(-1), target_q.unsqueeze(-1), 0.9)
+    with pytest.raises(ValueError, match=r"q_backup: expected shape \(B,\)"):
+        td_critic_loss(q, backup.unsqueeze(-1))
+    with pytest.raises(ValueError, match=r"log_prob: expected shape \(B,\)"):
+        bc_loss(th.zeros(3, 1))

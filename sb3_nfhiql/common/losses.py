@@ -55,6 +55,40 @@ def ivl_value_loss(
     return loss, adv
 
 
+def iql_value_loss(v: th.Tensor, target_q: th.Tensor, expectile: float) -> th.Tensor:
+    """IQL's value: ``L_V = mean(|tau - 1(q - V < 0)| * (q - V(s, g))^2)``, ``q = min_i Q_target_i(s, a, g)``.
+
+    :param v: ``V(s, g)``, ``(B,)``
+    :param target_q: ``q``, ``(B,)`` (no gradient)
+    """
+    if v.dim() != 1 or target_q.shape != v.shape:
+        raise ValueError(f"v, target_q: expected the same shape (B,), found {tuple(v.shape)}, {tuple(target_q.shape)}")
+    diff = target_q - v
+    return (expectile_weight(diff, expectile) * diff.square()).mean()
+
+
+def td_critic_loss(q: th.Tensor, q_backup: th.Tensor) -> th.Tensor:
+    """IQL's critic: ``L_Q = sum_i mean((Q_i(s, a, g) - (r + gamma * mask * V(s', g)))^2)``.
+
+    :param q: ``Q_i(s, a, g)``, ``(heads, B)``
+    :param q_backup: the TD target ``(B,)`` (no gradient)
+    """
+    if q_backup.dim() != 1:
+        raise ValueError(f"q_backup: expected shape (B,), found {tuple(q_backup.shape)}")
+    _check_rows("q", q, q_backup.shape[0])
+    return (q - q_backup).square().mean(dim=-1).sum()
+
+
+def bc_loss(log_prob: th.Tensor) -> th.Tensor:
+    """Behaviour cloning: ``L = -mean(log pi(a_t | s_t, g))``.
+
+    :param log_prob: ``(B,)``
+    """
+    if log_prob.dim() != 1:
+        raise ValueError(f"log_prob: expected shape (B,), found {tuple(log_prob.shape)}")
+    return -log_prob.mean()
+
+
 def ivl_value_info(loss: th.Tensor, v: th.Tensor, adv: th.Tensor) -> Info:
     """What an IVL value logs (HIQL, NF-HIQL, GCIVL): the loss, the online heads' mean and spread, the mean of the
     target's advantage.

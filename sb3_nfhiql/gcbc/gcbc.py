@@ -11,7 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import prefixed
+from sb3_nfhiql.common.losses import bc_loss, prefixed
 from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
 from sb3_nfhiql.gcbc.policies import GCBCPolicy
 
@@ -108,7 +108,7 @@ class GCBC(OfflineGoalAlgorithm):
         """``L = -mean(log pi(a_t | s_t, g))`` with ``g = batch.actor_goals``."""
         p = self.policy
         context = p.actor_context(p.scale_obs(batch.observations), p.scale_goal(batch.actor_goals))
-        actor_loss = -p.actor.log_prob(batch.actions, context).mean()
+        actor_loss = bc_loss(p.actor.log_prob(batch.actions, context))
         info = prefixed("actor", {"actor_loss": actor_loss.detach(), "max_log_scale": p.actor.max_log_scale()})
         return actor_loss, info
 

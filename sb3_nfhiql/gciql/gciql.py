@@ -11,7 +11,15 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
 from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_loss, awr_weights, expectile_weight, prefixed, weight_stats
+from sb3_nfhiql.common.losses import (
+    MAX_AWR_WEIGHT,
+    awr_loss,
+    awr_weights,
+    iql_value_loss,
+    prefixed,
+    td_critic_loss,
+    weight_stats,
+)
 from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
 from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.gciql.policies import GCIQLPolicy
@@ -187,10 +195,9 @@ class GCIQL(OfflineGoalAlgorithm):
             weights = awr_weights(adv, self.alpha, MAX_AWR_WEIGHT)
 
         v = p.values(s, g_value)
-        value_diff = target_q - v
-        value_loss = (expectile_weight(value_diff, self.expectile) * value_diff.square()).mean()
+        value_loss = iql_value_loss(v, target_q, self.expectile)
         q = p.q_values(s, a, g_value)
-        critic_loss = (q - q_backup).square().mean(dim=-1).sum()
+        critic_loss = td_critic_loss(q, q_backup)
         context = p.actor_context(s, g_actor)
         if self.actor_loss == "awr":
             actor_loss = awr_loss(p.actor.log_prob(a, context), weights)
