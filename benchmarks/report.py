@@ -329,7 +329,8 @@ SECTIONS: dict[str, Callable[[], str]] = {
     "value": value_reference, "speed": speed, "parity": parity, "summary": summary,
 }
 # Which blocks each committed file holds.
-RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "value", "parity", "speed"], HERE.parent / "README.md": ["summary"]}
+RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "value", "parity", "speed"],
+           HERE.parent / "README.md": ["summary"]}
 
 
 # ---- the record ---------------------------------------------------------------------------------------------
