@@ -145,9 +145,10 @@ MAIN = f"{ENV}@main"
 
 @pytest.mark.parametrize("algo", sorted(ALGO_PATHS))
 def test_every_registered_algorithm_has_a_complete_file(algo: str) -> None:
-    """``default``, every env id of the paper's table and the CPU entries ``train`` and ``sweep`` start from."""
+    """``default``, every env id of the paper's table and the CPU entries ``train`` and ``sweep`` start from
+    (pointmaze-medium's, cube-single's and scene's)."""
     keys = set(_file_keys(algo))
-    missing = {"default", *ENVS, f"{ENV}@cpu", MAIN} - keys
+    missing = {"default", *ENVS, f"{ENV}@cpu", MAIN, *(f"{env}@cpu" for env in MANIPULATION)} - keys
     assert not missing, f"zoo_configs/{algo}.yml lacks {sorted(missing)}"
     main = read_hyperparams(CONFIGS / f"{algo}.yml", ENV, get_algo(algo), "main").raw
     assert main["eval_episodes"] == 20, "the main job evaluates 20 episodes per task, as every other file's"
@@ -185,9 +186,29 @@ _CONTEXT_ENCODER_POLICY = (
 )
 
 
+# 0.8.0: cube-single and scene gained ENV@cpu entries, the sizes of the parity study with OGBench's agents (batch
+# 256, 3x256 networks, flows of 4 couplings of 2x128), 50k steps evaluated every 10k on 10 episodes per task, and
+# for GCIQL OGBench's actor on those tasks (DDPG+BC, alpha 1, expectile 0.9).
+MANIPULATION = ("cube-single-play-v0", "scene-play-v0")
+_H = "(256, 256, 256)"
+_FLOW = "dict(n_couplings=4, hidden=(128, 128))"
+_MANIPULATION_CPU: dict[str, dict[str, Any]] = {
+    "gcbc": {"policy_kwargs": f"dict(actor_kwargs=dict(hidden={_H}))"},
+    "gciql": {"expectile": 0.9, "alpha": 1.0, "actor_loss": "ddpgbc",
+              "policy_kwargs": f"dict(value_hidden={_H}, actor_kwargs=dict(hidden={_H}))"},
+    "nfgciql": {"expectile": 0.9, "policy_kwargs": f"dict(value_hidden={_H}, actor_kwargs={_FLOW})"},
+    "gcivl": {"policy_kwargs": f"dict(value_hidden={_H}, actor_kwargs=dict(hidden={_H}))"},
+    "hiql": {"policy_kwargs": f"dict(value_hidden={_H}, high_actor_kwargs=dict(hidden={_H}), "
+                              f"low_actor_kwargs=dict(hidden={_H}))"},
+    "nfhiql": {"policy_kwargs": f"dict(value_hidden={_H}, high_actor_kwargs={_FLOW}, low_actor_kwargs={_FLOW})"},
+}
+_MANIPULATION_STEPS = {"n_timesteps": 50000, "batch_size": 256, "compile_losses": True, "eval_episodes": 10,
+                       "eval_freq": 10000}
+
+
 def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
     """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2, the
-    context encoder of 0.4.9 and no archived presets (0.6.0)."""
+    context encoder of 0.4.9, no archived presets (0.6.0) and the manipulation CPU entries of 0.8.0."""
     out = expected_resolutions(algo)
     if algo in _TUNED_CPU:
         for env in _PRESET_ENVS["cpu"]:
@@ -196,6 +217,8 @@ def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
         out[f"{ENV}@cpu"] = {**out[f"{ENV}@cpu"], "policy_kwargs": _CONTEXT_ENCODER_POLICY}
     main = {"eval_episodes": 20, **({"n_timesteps": 3000, "eval_freq": 1500} if algo == "nfhiql" else {})}
     out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
+    for env in MANIPULATION:
+        out[f"{env}@cpu"] = {**out[env], **_MANIPULATION_STEPS, **_MANIPULATION_CPU[algo]}
     return out
 
 

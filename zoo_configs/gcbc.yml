@@ -4,6 +4,8 @@
 # entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # Reference entries: OGBench's impls/agents/gcbc.py (3x512 Gaussian actor, batch 1024, uniform trajectory goals).
 # ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo gcbc` runs without --env.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with a 3x256 actor.
 
 default: &default
   n_timesteps: 1000000
@@ -35,10 +37,10 @@ antsoccer-medium-navigate-v0:
 antsoccer-arena-navigate-v0:
   <<: *default
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
   <<: *default
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
 
 pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
@@ -61,3 +63,20 @@ pointmaze-large-navigate-v0@cpu:
   eval_episodes: 10
   policy_kwargs: "dict(actor_kwargs=dict(hidden=(256, 256, 256)))"
 
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(actor_kwargs=dict(hidden=(256, 256, 256)))"

@@ -5,6 +5,9 @@
 # Reference entries: OGBench's impls/agents/gciql.py sizes (3x512 MLPs, LayerNorm in critic and value, batch 1024)
 # with the AWR actor of the paper's GCIQL baseline (OGBench's gciql uses expectile 0.9 and a DDPG+BC actor).
 # ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo gciql` runs without --env.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with 3x256 networks (the parity study's sizes), and OGBench's actor for those tasks: DDPG+BC, alpha 1,
+# expectile 0.9.
 
 default: &default
   n_timesteps: 1000000
@@ -42,10 +45,10 @@ antsoccer-medium-navigate-v0:
 antsoccer-arena-navigate-v0:
   <<: *default
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
   <<: *default
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
 
 pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
@@ -68,3 +71,26 @@ pointmaze-large-navigate-v0@cpu:
   eval_episodes: 10
   policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
 
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  expectile: 0.9
+  alpha: 1.0
+  actor_loss: ddpgbc
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  expectile: 0.9
+  alpha: 1.0
+  actor_loss: ddpgbc
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"

@@ -5,6 +5,8 @@
 # Reference entries: OGBench's impls/agents/gcivl.py (two 3x512 value heads with LayerNorm, a 3x512 Gaussian AWR
 # actor, expectile 0.9, alpha 10, batch 1024).
 # ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo gcivl` runs without --env.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with 3x256 networks.
 
 default: &default
   n_timesteps: 1000000
@@ -42,10 +44,10 @@ antsoccer-medium-navigate-v0:
 antsoccer-arena-navigate-v0:
   <<: *default
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
   <<: *default
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
 
 pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
@@ -66,4 +68,22 @@ pointmaze-large-navigate-v0@cpu:
   batch_size: 256
   compile_losses: true
   eval_episodes: 10
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
   policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))"

@@ -8,6 +8,8 @@
 # An earlier version of an entry is reproduced from its release tag (`git checkout v0.4.9`): this file holds the
 #   entries to run today.
 # ENV@main: what `sb3-nfhiql train --algo hiql` runs without --env: the @cpu entry, 20 episodes per task.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with 3x256 networks.
 
 default: &default
   n_timesteps: 1000000
@@ -54,11 +56,11 @@ antsoccer-arena-navigate-v0:
   <<: *default
   subgoal_steps: 25
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
   <<: *default
   subgoal_steps: 10
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
   subgoal_steps: 10
 
@@ -92,3 +94,20 @@ pointmaze-large-navigate-v0@cpu:
   subgoal_steps: 40
   policy_kwargs: "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(hidden=(128, 128, 128)), low_actor_kwargs=dict(hidden=(128, 128, 128)))"
 
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(hidden=(256, 256, 256)), low_actor_kwargs=dict(hidden=(256, 256, 256)))"

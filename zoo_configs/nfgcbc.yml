@@ -6,6 +6,8 @@
 # 256, goals at geometric offsets, 6 couplings of 2x256 with LayerNorm and LU mixing, a 4x512 context encoder to
 # 64 features, target noise 0.1 removed by a Tweedie step; their commands use discount 0.97 on every OGBench task.
 # ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo nfgcbc` runs without --env.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with the reference flow.
 
 default: &default
   n_timesteps: 1000000
@@ -42,11 +44,11 @@ antsoccer-arena-navigate-v0:
   <<: *default
   discount: 0.97
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
   <<: *default
   discount: 0.97
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
   discount: 0.97
 
@@ -67,3 +69,19 @@ pointmaze-large-navigate-v0@cpu:
   compile_losses: true
   eval_episodes: 10
   policy_kwargs: "dict(actor_kwargs=dict(n_couplings=4, hidden=(128, 128), permutation='lu', layer_norm=True, context_encoder=(256, 256), context_features=64, noise_std=0.1, denoise=True))"
+
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000

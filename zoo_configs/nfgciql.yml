@@ -4,6 +4,8 @@
 # entry (`<<: *pointmaze-medium`) and overrides what the preset changes.
 # GCIQL's reference entries (gciql.yml) with the paper's flow actor: 4 RealNVP couplings of 2x256.
 # ENV@cpu: sized for a 2-core CPU. ENV@main: what `sb3-nfhiql train --algo nfgciql` runs without --env.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with a 3x256 value and a flow of 4 couplings of 2x128.
 
 default: &default
   n_timesteps: 1000000
@@ -41,10 +43,10 @@ antsoccer-medium-navigate-v0:
 antsoccer-arena-navigate-v0:
   <<: *default
 
-cube-single-play-v0:
+cube-single-play-v0: &cube-single
   <<: *default
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
 
 pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
@@ -67,3 +69,22 @@ pointmaze-large-navigate-v0@cpu:
   eval_episodes: 10
   policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
 
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  expectile: 0.9
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  expectile: 0.9
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"

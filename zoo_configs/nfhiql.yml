@@ -15,6 +15,8 @@
 #   is at its early peak: 74-80% on 3 seeds, against 45-66% at 6k, before it climbs again (benchmarks/studies/main_job/).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
+# cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
+# task, with a 3x256 value and flows of 4 couplings of 2x128.
 
 default: &default
   n_timesteps: 1000000
@@ -65,7 +67,7 @@ cube-single-play-v0: &cube-single
   <<: *default
   subgoal_steps: 10
 
-scene-play-v0:
+scene-play-v0: &scene
   <<: *default
   subgoal_steps: 10
 
@@ -120,3 +122,21 @@ cube-single-play-v0@authors:
   subgoal_steps: 40
   subgoal_space: state
   policy_kwargs: "dict(value_hidden=(512, 512, 512), optimizer_class=th.optim.AdamW, high_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64), low_actor_kwargs=dict(n_couplings=6, hidden=(320, 256), permutation='lu', layer_norm=True, context_encoder=(512, 512, 512, 512), context_features=64))"
+
+cube-single-play-v0@cpu:
+  <<: *cube-single
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
+
+scene-play-v0@cpu:
+  <<: *scene
+  n_timesteps: 50000
+  batch_size: 256
+  compile_losses: true
+  eval_episodes: 10
+  eval_freq: 10000
+  policy_kwargs: "dict(value_hidden=(256, 256, 256), high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)), low_actor_kwargs=dict(n_couplings=4, hidden=(128, 128)))"
