@@ -36,26 +36,19 @@ def no_minari(monkeypatch):
 
 
 def write_d4rl(dataset: GoalDataset, path: Path) -> Path:
-    with h5py.File(path, "w") as f:
-        f["observations"], f["actions"] = dataset.observations, dataset.actions
-        f["terminals"] = dataset.terminals
-    return path
+    """The D4RL format's own example writer, at ``path``."""
+    return d4rl.write_example(dataset, path.parent).rename(path)
 
 
 def write_minari_main_data(dataset: GoalDataset, path: Path) -> Path:
-    """Minari's ``main_data.hdf5`` layout: per episode, T + 1 observations and the T actions taken between them."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(path, "w") as f:
-        for k, (start, end) in enumerate(zip(dataset.episode_starts, dataset.episode_ends)):
-            f[f"episode_{k}/observations"] = dataset.observations[start : end + 1]
-            f[f"episode_{k}/actions"] = dataset.actions[start:end]
-    return path
+    """Minari's ``main_data.hdf5`` alone (no metadata beside it), from the format's own example writer."""
+    folder = minari.write_example(dataset, path.parent / ".example")
+    return (folder / "data" / "main_data.hdf5").rename(path)
 
 
 def write_minari_dir(dataset: GoalDataset, directory: Path, dataset_id: str = "toy/point-v0") -> Path:
-    write_minari_main_data(dataset, directory / "data" / "main_data.hdf5")
-    (directory / "data" / "metadata.json").write_text(json.dumps({"dataset_id": dataset_id, "data_format": "hdf5"}))
-    return directory
+    """The Minari format's own example writer, as the folder ``directory``."""
+    return minari.write_example(dataset, directory.parent, dataset_id).rename(directory)
 
 
 def assert_same_rows(ds: GoalDataset, expected: GoalDataset, *, minari_layout: bool = False) -> None:
@@ -68,6 +61,25 @@ def assert_same_rows(ds: GoalDataset, expected: GoalDataset, *, minari_layout: b
         np.testing.assert_array_equal(ds.actions[last], 0.0)
     else:
         np.testing.assert_array_equal(ds.actions, expected.actions)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The contract every registered format keeps: its own example file is claimed by it and read back row for row
+
+
+@pytest.mark.parametrize("fmt", formats.FORMATS, ids=lambda fmt: fmt.NAME)
+def test_every_format_reads_its_own_example(fmt, dataset, tmp_path, no_minari):
+    path = fmt.write_example(dataset, tmp_path)
+    assert find_format(path) is fmt, "the registry must hand a format's file to that format"
+    ds = load_dataset(path)
+    np.testing.assert_array_equal(ds.observations, dataset.observations)
+    np.testing.assert_array_equal(ds.terminals, dataset.terminals)
+    inside = ~dataset.terminals  # an episode's last action is never a target (zero where the format has none)
+    np.testing.assert_array_equal(ds.actions[inside], dataset.actions[inside])
+    assert ds.goals_are_states and ds.num_episodes == dataset.num_episodes
+    assert load_dataset(path, goal_indices=[1]).goal_dim == 1  # the shared reader arguments work for every format
+    with pytest.raises(TypeError, match=f"'no_such_option' for a source in {fmt.NAME} format"):
+        load_dataset(path, no_such_option=1)
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -6,7 +6,9 @@ Each format is one module exposing the same interface:
 - ``KWARGS``: the reader keyword arguments it accepts (every format accepts ``goal_indices`` and ``clip_actions``);
 - ``can_read(path) -> bool``: whether it claims an existing path (cheap: an extension, a directory, HDF5 keys);
 - ``read(path, split, **kwargs) -> GoalDataset``: the dataset, or :class:`DatasetError` naming the file, the field,
-  what was expected and what was found.
+  what was expected and what was found;
+- ``write_example(dataset, folder) -> Path``: a small file (or folder) of the format holding ``dataset``, the one
+  the format contract test (``tests/test_formats.py``) reads back.
 
 :data:`FORMATS` lists them; the first whose ``can_read`` is True reads the path. Adding a format is one module and one
 line in :data:`FORMATS`. This package sits above ``sb3_nfhiql.common`` and below ``sb3_nfhiql.datasets``, whose
@@ -39,6 +41,8 @@ class Format(Protocol):
     def read(self) -> Callable[..., GoalDataset]:
         """``read(path, split, **kwargs) -> GoalDataset``, the keyword arguments being those named in ``KWARGS``."""
         ...
+
+    def write_example(self, dataset: GoalDataset, folder: Path, /) -> Path: ...
 
 
 #: The known formats, tried in order: the first that can read a path wins. Minari comes before D4RL because a Minari

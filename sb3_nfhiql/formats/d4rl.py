@@ -137,3 +137,19 @@ def _or_flags(a: np.ndarray, b: np.ndarray, where: str) -> np.ndarray:
             f"{where}: dataset field 'timeouts': expected shape {a.shape} (as 'terminals'), found {b.shape}"
         )
     return a | b
+
+
+def write_example(dataset: GoalDataset, folder: Path) -> Path:
+    """A small file of this format holding ``dataset`` (for the format contract test): flat ``observations``,
+    ``actions`` and ``terminals`` arrays in one HDF5 file, as D4RL's files have them.
+
+    :param dataset: what the file holds
+    :param folder: where to write it
+    :return: the path :func:`can_read` claims
+    """
+    import h5py
+
+    path = Path(folder) / "example.hdf5"
+    with h5py.File(path, "w") as f:
+        f["observations"], f["actions"], f["terminals"] = dataset.observations, dataset.actions, dataset.terminals
+    return path

@@ -251,3 +251,25 @@ def _read_h5py(path: Path) -> list[tuple[str, Any, Any]]:
             require_keys(where, list(group.keys()), ("observations", "actions"))
             episodes.append((where, read_node(group, "observations", where), read_node(group, "actions", where)))
     return episodes
+
+
+def write_example(dataset: GoalDataset, folder: Path, dataset_id: str = "example/point-v0") -> Path:
+    """A small dataset folder of this format holding ``dataset`` (for the format contract test), written with
+    h5py in Minari's layout: ``data/main_data.hdf5`` with, per episode, its T + 1 observations and the T actions
+    between them (the reader gives an episode's last row a zero action), and ``data/metadata.json``.
+
+    :param dataset: what the folder holds
+    :param folder: where to write it
+    :param dataset_id: the id in the metadata
+    :return: the folder :func:`can_read` claims
+    """
+    import h5py
+
+    directory = Path(folder) / "example-minari"
+    (directory / "data").mkdir(parents=True, exist_ok=True)
+    with h5py.File(directory / "data" / "main_data.hdf5", "w") as f:
+        for k, (start, end) in enumerate(zip(dataset.episode_starts, dataset.episode_ends)):
+            f[f"episode_{k}/observations"] = dataset.observations[start : end + 1]
+            f[f"episode_{k}/actions"] = dataset.actions[start:end]
+    (directory / "data" / "metadata.json").write_text(json.dumps({"dataset_id": dataset_id, "data_format": "hdf5"}))
+    return directory

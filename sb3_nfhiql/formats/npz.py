@@ -104,3 +104,13 @@ def save_npz(dataset: GoalDataset, path: PathLike) -> Path:
         arrays["achieved_goals"] = dataset.achieved_goals
     np.savez_compressed(path, **arrays)
     return path
+
+
+def write_example(dataset: GoalDataset, folder: Path) -> Path:
+    """A small file of this format holding ``dataset`` (for the format contract test): :func:`save_npz`.
+
+    :param dataset: what the file holds
+    :param folder: where to write it
+    :return: the path :func:`can_read` claims
+    """
+    return save_npz(dataset, Path(folder) / "example.npz")
