@@ -52,6 +52,29 @@ def add_debug(p: argparse.ArgumentParser, default: Any = argparse.SUPPRESS) -> N
                    help=f"show the full traceback of an input error (or set {DEBUG_ENV_VAR}=1)")
 
 
+def add_common_arguments(p: argparse.ArgumentParser, default_episodes: str) -> None:
+    """The flags of every command that runs an algorithm on an env (``train``, ``enjoy``, ``plot-rollouts``).
+
+    :param p: the command's parser
+    :param default_episodes: what the help says ``--eval-episodes`` defaults to
+    """
+    from sb3_nfhiql.algos import ALGO_PATHS
+
+    p.add_argument("--algo", default=DEFAULT_ALGO, help=f"algorithm name, one of {', '.join(ALGO_PATHS)}")
+    p.add_argument("--env", default=None, help=f"env / dataset id (default {DEFAULT_ENV})")
+    p.add_argument("-f", "--log-folder", default="logs", help="root of the runs")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"], help="torch device")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--eval-episodes", type=int, default=None,
+                   help=f"episodes per evaluation task (default: {default_episodes})")
+    p.add_argument("--n-eval-envs", type=int, default=None,
+                   help="envs per evaluation task (default: one per episode, up to 10)")
+    p.add_argument("--eval-env-kwargs", type=str, nargs="*", default=None, help="key:value passed to the eval env")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("-v", "--verbose", type=int, default=1, help="0: quiet, 1: log lines and progress")
+    add_debug(p, argparse.SUPPRESS)
+
+
 def error_line(exc: BaseException) -> str:
     """The message of ``exc`` on one line (a KeyError's message without the quotes ``str`` adds).
 

@@ -24,6 +24,7 @@ LAYERS = {
     **dict.fromkeys(ALGORITHMS, 3),
     "evaluation": 4, "deploy": 4,
     "algos": 5, "hyperparams": 5, "cli": 5, "cli_checks": 5, "runs": 5, "run_files": 5, "rollouts": 5, "zoo": 5,
+    "training": 5,
     "tune": 5,
     "__init__": 5, "__main__": 5,
 }
@@ -105,3 +106,43 @@ def test_the_repository_stands_on_its_own() -> None:
             continue
         for number, line in enumerate(path.read_text().splitlines(), 1):
             assert not OUTSIDE_REFERENCE.search(line), f"{path.relative_to(ROOT)}:{number} cites {line.strip()!r}"
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Module -> the package's modules it imports (at the top or inside a function; ``from a import b`` counts
+    as an import of ``a.b`` where that is a module)."""
+    names = {}
+    for path in _modules():
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        names[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph: dict[str, set[str]] = {name: set() for name in names}
+    for name, path in names.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                targets = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+            graph[name] |= {t for t in targets if t in names and t != name}
+    return graph
+
+
+def test_no_import_cycle() -> None:
+    """No module reaches itself through imports, lazy ones included: a cycle (the command line and the sweep once
+    imported each other) works only while every side imports the other inside functions."""
+    graph = _module_graph()
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(module: str, path: list[str]) -> None:
+        state[module] = 1
+        for target in sorted(graph[module]):
+            if state.get(target) == 1:
+                cycle = path[path.index(target):] + [target] if target in path else [module, target]
+                raise AssertionError(f"import cycle: {' -> '.join(cycle)}")
+            if target not in state:
+                visit(target, [*path, target])
+        state[module] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])

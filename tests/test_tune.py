@@ -434,7 +434,7 @@ def test_optimize_reads_the_entrys_eval_episodes_as_train_does(tiny, tmp_path) -
 
 
 def test_a_sweep_runs_log_can_be_followed_while_it_trains(tiny, tmp_path, monkeypatch) -> None:
-    from sb3_nfhiql import cli
+    from sb3_nfhiql import training
     from sb3_nfhiql.tune.sweep import plan_runs, run_one
 
     (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], preset="reference", n_timesteps=4, eval_freq=2,
@@ -447,7 +447,7 @@ def test_a_sweep_runs_log_can_be_followed_while_it_trains(tiny, tmp_path, monkey
         seen.append(pathlib.Path(spec["log"]).read_text())
         raise RuntimeError("stop here")
 
-    monkeypatch.setattr(cli, "train", train)
+    monkeypatch.setattr(training, "train", train)
     row = run_one(spec)
     assert row["status"] == "failed" and "stop here" in row["error"]
     assert "| n_updates | 2500 |" in seen[0]  # on disk at once, not when a block of output fills

@@ -89,6 +89,14 @@ def _results(run_dir: pathlib.Path) -> dict[str, Any]:
     return out
 
 
+def _parse_train(argv: list[str]) -> Any:
+    """A run's ``train`` command line, parsed as ``sb3-nfhiql train`` parses it (without importing the CLI, which
+    imports this module)."""
+    from sb3_nfhiql.training import train_parser
+
+    return train_parser().parse_args(argv[1:] if argv and argv[0] == "train" else argv)
+
+
 def stopped_run(spec: dict[str, Any]) -> pathlib.Path | None:
     """The folder of an earlier attempt at this run that stopped after a checkpoint and before its final model:
     a run folder of the same algorithm and env whose saved ``train`` arguments are this run's.
@@ -97,10 +105,9 @@ def stopped_run(spec: dict[str, Any]) -> pathlib.Path | None:
     """
     import yaml
 
-    from sb3_nfhiql import cli
     from sb3_nfhiql.runs import latest_checkpoint
 
-    wanted = {k: v for k, v in vars(cli.build_parser().parse_args(spec["argv"])).items() if k != "func"}
+    wanted = {k: v for k, v in vars(_parse_train(spec["argv"])).items() if k != "func"}
     root = pathlib.Path(wanted["log_folder"]) / spec["algo"]
     for saved in sorted(root.glob(f"{spec['env']}_*/{spec['env']}/args.yml")):
         run_dir = saved.parent.parent
@@ -133,7 +140,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     try:
         # Line-buffered, so that `tail -f` on a run's log follows it (an NF-HIQL run fills a block in ~30 min).
         with open(log, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
-            from sb3_nfhiql import cli
+            from sb3_nfhiql.training import train
 
             argv = list(spec["argv"])
             stopped = stopped_run(spec)
@@ -141,7 +148,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
                 argv += ["--resume-from", str(stopped)]
             print("sb3-nfhiql " + " ".join(argv), flush=True)
             try:
-                run_dir = cli.train(cli.build_parser().parse_args(argv))
+                run_dir = train(_parse_train(argv))
             except BaseException:
                 traceback.print_exc()
                 raise
