@@ -315,6 +315,22 @@ def summary() -> str:
                           "learns the same value error", f"corner - better exit at {last // 1000}k steps: ours "
                           f"{_mean_std(margin['ours'], '+')}, OGBench {_mean_std(margin['ogbench'], '+')}",
                           link("value_reference")))
+    parity_runs = [r for path in sorted((STUDIES / "ogbench_parity").glob("*/runs.jsonl")) for r in _jsonl(path)]
+    for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in parity_runs):
+        finals = {side: [statistics.mean(p["overall"] for p in r["curve"][-3:]) for r in parity_runs
+                         if (r["env"], r["algo"], r["side"]) == (env, algo, side)] for side in ("ours", "ogbench")}
+        if not (finals["ours"] and finals["ogbench"]):
+            continue
+        steps = max(r["steps"] for r in parity_runs if (r["env"], r["algo"]) == (env, algo))
+        gap = statistics.mean(finals["ours"]) - statistics.mean(finals["ogbench"])
+        spread = max(max(v) - min(v) for v in finals.values())
+        answer = ("at parity: the gap is within the seeds' spread" if abs(gap) <= spread
+                  else f"ours {'ahead' if gap > 0 else 'behind'} by more than the seeds' spread")
+        cells.append((f"{NAMES[algo]} on {env} beside OGBench's JAX {NAMES[algo]} (same data, sizes, {steps // 1000}k "
+                      "steps, episodes)", answer,
+                      f"last three evaluations: ours {_mean_std(finals['ours'])} (n={len(finals['ours'])}), "
+                      f"OGBench {_mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
+                      link("ogbench_parity")))
     speed_rows = json.loads((STUDIES / "speed" / "v0.5_step_limit_cpu.json").read_text())["rows"]
     nf = [r["x_limit"] for r in speed_rows if r["algo"] == "nfhiql"]
     cells.append(("An NF-HIQL step against its arithmetic limit (`@cpu` sizes)", "1.4x at best (bf16, 1 thread)"
