@@ -324,8 +324,11 @@ def summary() -> str:
         steps = max(r["steps"] for r in parity_runs if (r["env"], r["algo"]) == (env, algo))
         gap = statistics.mean(finals["ours"]) - statistics.mean(finals["ogbench"])
         spread = max(max(v) - min(v) for v in finals.values())
-        answer = ("at parity: the gap is within the seeds' spread" if abs(gap) <= spread
-                  else f"ours {'ahead' if gap > 0 else 'behind'} by more than the seeds' spread")
+        if min(len(v) for v in finals.values()) < 2:
+            answer = f"no verdict yet: {'within' if abs(gap) <= 10 else 'beyond'} 10 points on too few seeds"
+        else:
+            answer = ("at parity: the gap is within the seeds' spread" if abs(gap) <= spread
+                      else f"ours {'ahead' if gap > 0 else 'behind'} by more than the seeds' spread")
         cells.append((f"{NAMES[algo]} on {env} beside OGBench's JAX {NAMES[algo]} (same data, sizes, {steps // 1000}k "
                       "steps, episodes)", answer,
                       f"last three evaluations: ours {_mean_std(finals['ours'])} (n={len(finals['ours'])}), "
