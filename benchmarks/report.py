@@ -269,6 +269,10 @@ def parity() -> str:
                 speed = statistics.mean(r["curve"][-1]["train_seconds"] / r["steps"] * 1000 for r in group)
                 lines.append(f"| {NAMES[algo]} | {label} | " + " | ".join(cells) + f" | {_mean_std(finals)} "
                              f"({', '.join(f'{f:.0f}' for f in finals)}) | {speed:.1f} |")
+        for run in _jsonl(folder / env.removesuffix("-play-v0") / "other_runs.jsonl"):
+            cells = [next((f"{p['overall']:.1f}" for p in run["curve"] if p["step"] == step), "-") for step in steps]
+            lines.append(f"| {NAMES[run['algo']]} | ours, `train` (seed {run['seed']}, {run['entry']}) | "
+                         + " | ".join(cells) + f" | - | {run['seconds_per_1k']:.1f} |")
         lines.append("")
     return "\n".join(lines).rstrip() + "\n" + _provenance("ogbench_parity")
 
@@ -334,6 +338,10 @@ def summary() -> str:
                       f"last three evaluations: ours {_mean_std(finals['ours'])} (n={len(finals['ours'])}), "
                       f"OGBench {_mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
                       link("ogbench_parity")))
+    for run in _jsonl(STUDIES / "ogbench_parity" / "cube-single" / "other_runs.jsonl"):
+        curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
+        cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
+                      curve, link("ogbench_parity")))
     speed_rows = json.loads((STUDIES / "speed" / "v0.5_step_limit_cpu.json").read_text())["rows"]
     nf = [r["x_limit"] for r in speed_rows if r["algo"] == "nfhiql"]
     cells.append(("An NF-HIQL step against its arithmetic limit (`@cpu` sizes)", "1.4x at best (bf16, 1 thread)"
