@@ -13,10 +13,10 @@ from sb3_nfhiql.datasets.generators import (
     generate_dataset,
     generate_manipspace_dataset,
     generate_pointmaze_dataset,
-    save_npz_atomic,
 )
 from sb3_nfhiql.datasets.loading import load_dataset
 from sb3_nfhiql.datasets.minari_generator import default_minari_dataset_id, generate_minari_pointmaze
+from sb3_nfhiql.datasets.writing import save_npz_atomic
 
 __all__ = [
     "BUILTIN_DATASETS",

@@ -21,20 +21,19 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import multiprocessing as mp
-import os
 import pathlib
-import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
+
+from sb3_nfhiql.datasets.writing import PathLike, write_in_parts
 
 SPLIT_CODES = {"train": 0, "val": 1}
 DEFAULT_EPISODE_LENGTH = 1001
 DEFAULT_NUM_EPISODES = {"train": 1000, "val": 100}
 
-PathLike = Union[str, os.PathLike]  # noqa: UP007 - a runtime alias, kept as it was
 
 
 def _episode_seeds(seed: int, split: str, episode: int, attempt: int = 0) -> tuple[int, int, np.random.Generator]:
@@ -340,25 +339,6 @@ def collect_episodes(
     return {k: np.concatenate([ep[k] for ep in episodes_data]) for k in episodes_data[0]}
 
 
-def save_npz_atomic(path: PathLike, arrays: dict[str, np.ndarray]) -> pathlib.Path:
-    """``np.savez_compressed`` to a temporary file beside ``path``, then ``os.replace``: readers never see half a file.
-
-    :param path: destination (``.npz``)
-    :param arrays: arrays to store
-    """
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{time.time_ns()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def generate_dataset(
     name: str,
     path: PathLike,
@@ -391,49 +371,14 @@ def generate_dataset(
     """
     if num_episodes is None:
         num_episodes = DEFAULT_NUM_EPISODES[split]
-    if part_size is None:
-        part_size = num_episodes
-    from sb3_nfhiql.common.utils import is_integer
 
-    if not (is_integer(part_size) and part_size >= 1):
-        raise ValueError(f"part_size: expected a positive integer, found {part_size!r}")
-    path = pathlib.Path(path)
-    parts_dir = path.with_name(f".{path.name}.parts")
-    starts = range(0, num_episodes, part_size)
-    if len(starts) == 1:
-        arrays = collect_episodes(
-            name, num_episodes, episode_length, seed=seed, split=split, n_workers=n_workers,
-            progress_bar=progress_bar, **kwargs,
-        )
-        return save_npz_atomic(path, arrays)
+    def collect(first: int, count: int) -> dict[str, np.ndarray]:
+        return collect_episodes(name, count, episode_length, seed=seed, split=split, n_workers=n_workers,
+                                progress_bar=progress_bar, first_episode=first, **kwargs)
+
     # The part names carry every setting, so a folder left by another size or seed is never mixed in.
     tag = f"{episode_length}-s{seed}-{split}-" + "-".join(f"{k}{v}" for k, v in sorted(kwargs.items()))
-    parts = []
-    for start in starts:
-        count = min(part_size, num_episodes - start)
-        part = parts_dir / f"{tag}-{start:07d}+{count}.npz"
-        if not part.is_file():
-            if progress_bar:
-                print(f"{path.name}: episodes {start}-{start + count - 1} of {num_episodes}")
-            arrays = collect_episodes(
-                name, count, episode_length, seed=seed, split=split, n_workers=n_workers,
-                progress_bar=progress_bar, first_episode=start, **kwargs,
-            )
-            save_npz_atomic(part, arrays)
-        parts.append(part)
-    loaded = []
-    for part in parts:
-        with np.load(part) as f:
-            loaded.append({k: f[k] for k in f.files})
-    save_npz_atomic(path, {k: np.concatenate([p[k] for p in loaded]) for k in loaded[0]})
-    for part in parts:
-        part.unlink()
-    try:
-        parts_dir.rmdir()
-    except OSError:  # a part of another size or seed is still there: not ours to delete
-        pass
-    return path
-
+    return write_in_parts(path, num_episodes, part_size, tag, collect, progress=progress_bar)
 
 
 def generate_pointmaze_dataset(
