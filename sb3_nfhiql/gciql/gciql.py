@@ -15,6 +15,7 @@ from sb3_nfhiql.common.losses import (
     MAX_AWR_WEIGHT,
     awr_loss,
     awr_weights,
+    bc_loss,
     iql_value_loss,
     prefixed,
     td_critic_loss,
@@ -43,14 +44,11 @@ def ddpgbc_loss(policy: GCIQLPolicy, obs: th.Tensor, goal: th.Tensor, context: t
     :param alpha: the behaviour-cloning weight
     """
     mu = policy.actor.deterministic(context, strategy="zero").clamp(-1.0, 1.0)
-    fixed = {name: value.detach() for name, value in policy.critic.named_parameters()}
-    q = th.func.functional_call(policy.critic, fixed, (th.cat([obs, mu, goal], dim=-1),)).squeeze(-1).min(dim=0).values
-    log_prob = policy.actor.log_prob(actions, context)
-    if q.shape != (obs.shape[0],) or log_prob.shape != q.shape:
-        raise ValueError(f"ddpgbc_loss: expected q and log_prob of shape ({obs.shape[0]},), found "
-                         f"{tuple(q.shape)} and {tuple(log_prob.shape)}")
+    q = policy.q_values(obs, mu, goal, frozen=True).min(dim=0).values
+    if q.shape != (obs.shape[0],):
+        raise ValueError(f"ddpgbc_loss: expected q of shape ({obs.shape[0]},), found {tuple(q.shape)}")
     q_loss = -q.mean() / (q.abs().mean().detach() + 1e-6)
-    return q_loss, -alpha * log_prob.mean()
+    return q_loss, alpha * bc_loss(policy.actor.log_prob(actions, context))
 
 
 class GCIQL(OfflineGoalAlgorithm):
@@ -191,8 +189,7 @@ class GCIQL(OfflineGoalAlgorithm):
             q_backup = batch.rewards + self.discount * batch.masks * next_v
             # Actor advantages: the online critic, as OGBench's gciql.
             q_actor = p.q_values(s, a, g_actor).min(dim=0).values
-            adv = q_actor - v_actor
-            weights = awr_weights(adv, self.alpha, MAX_AWR_WEIGHT)
+            adv = q_actor - v_actor  # the AWR weights' argument, and logged for either actor
 
         v = p.values(s, g_value)
         value_loss = iql_value_loss(v, target_q, self.expectile)
@@ -200,12 +197,13 @@ class GCIQL(OfflineGoalAlgorithm):
         critic_loss = td_critic_loss(q, q_backup)
         context = p.actor_context(s, g_actor)
         if self.actor_loss == "awr":
+            weights = awr_weights(adv, self.alpha, MAX_AWR_WEIGHT)  # adv carries no gradient
             actor_loss = awr_loss(p.actor.log_prob(a, context), weights)
             actor_terms = weight_stats(weights, MAX_AWR_WEIGHT)
         else:
-            q_loss, bc_loss = ddpgbc_loss(p, s, g_actor, context, a, self.alpha)
-            actor_loss = q_loss + bc_loss
-            actor_terms = {"q_loss": q_loss.detach(), "bc_loss": bc_loss.detach()}
+            q_loss, bc_term = ddpgbc_loss(p, s, g_actor, context, a, self.alpha)
+            actor_loss = q_loss + bc_term
+            actor_terms = {"q_loss": q_loss.detach(), "bc_loss": bc_term.detach()}
 
         info = {
             **prefixed(

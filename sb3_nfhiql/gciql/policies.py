@@ -40,10 +40,20 @@ class GCIQLPolicy(FlatGoalPolicy):
         self.target_critic.requires_grad_(False)
         self.value = mlp(self.obs_dim + self.goal_dim, self.value_hidden, 1, layer_norm=self.value_layer_norm)
 
-    def q_values(self, obs: th.Tensor, actions: th.Tensor, goal: th.Tensor, target: bool = False) -> th.Tensor:
-        """``Q_i(s, a, g)`` of both heads from scaled inputs: ``(2, B)``."""
+    def q_values(self, obs: th.Tensor, actions: th.Tensor, goal: th.Tensor, target: bool = False,
+                 frozen: bool = False) -> th.Tensor:
+        """``Q_i(s, a, g)`` of both heads from scaled inputs: ``(2, B)``.
+
+        :param target: the target critic's
+        :param frozen: the online critic's with its parameters held fixed: gradients reach the inputs only
+            (DDPG+BC's Q term)
+        """
         net = self.target_critic if target else self.critic
-        return net(th.cat([obs, actions, goal], dim=-1)).squeeze(-1)
+        x = th.cat([obs, actions, goal], dim=-1)
+        if frozen:
+            fixed = {name: value.detach() for name, value in net.named_parameters()}
+            return th.func.functional_call(net, fixed, (x,)).squeeze(-1)
+        return net(x).squeeze(-1)
 
     def values(self, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
         """``V(s, g)`` from scaled inputs: ``(B,)``."""
