@@ -16,6 +16,8 @@ Settings (both sides): OGBench's ``get_config()`` and its flags for cube and sce
 ``alpha`` 1; GCIVL: ``alpha`` 10; HIQL: 10 subgoal steps), except the sizes (``--batch-size``, ``--hidden``: one
 width for every network, 3 layers). Every run is one line of
 ``runs.jsonl`` in ``--out`` (written when it ends); a re-run skips the runs already there with the same settings.
+A run of another method by ``sb3-nfhiql train`` (no OGBench side) joins the table with ``--record-run RUN_DIR
+--record-command "sb3-nfhiql train ..."``, one line of ``other_runs.jsonl``.
 One thread per side (``torch.set_num_threads(1)``; the worker pinned to one CPU).
 """
 
@@ -26,6 +28,7 @@ import json
 import pathlib
 import sys
 import time
+from collections.abc import Sequence
 from typing import Any
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -161,23 +164,58 @@ def last_three(curve: list[dict[str, Any]]) -> float:
     return sum(point["overall"] for point in tail) / len(tail)
 
 
-def report(runs: list[dict[str, Any]]) -> str:
-    import numpy as np
+def table(runs: list[dict[str, Any]], other_runs: Sequence[dict[str, Any]] = ()) -> list[str]:
+    """The markdown table of one env's runs (the study's report.md and the results record print the same): per
+    method and side the mean success at each evaluation step, the last three evaluations per seed and the seconds
+    per 1k updates; then one row per ``other_runs`` entry (a ``train`` run, :func:`train_run_row`)."""
+    import statistics
 
-    lines = ["| algorithm | side | seeds | " + " | ".join(f"{s // 1000}k" for s in runs[0]["eval_at"])
-             + " | last three | train s / 1k steps |", "|---|---|---|" + "---|" * (len(runs[0]["eval_at"]) + 2)]
-    for algo in ALGOS:
-        for side in ("ours", "ogbench"):
-            group = [r for r in runs if r["algo"] == algo and r["side"] == side]
+    from sb3_nfhiql.algos import display_name
+
+    def mean_std(values: list[float]) -> str:
+        return f"{statistics.mean(values):.1f} ± {statistics.stdev(values) if len(values) > 1 else 0.0:.1f}"
+
+    steps = sorted({p["step"] for r in runs for p in r["curve"]})
+    settings = runs[0]["ours"] or runs[0]["ogbench"]
+    lines = [f"**{runs[0]['env']}** (batch {settings['batch_size']}, {runs[0]['eval_episodes']} episodes per task)",
+             "", "| method | side | " + " | ".join(f"{s // 1000}k" for s in steps)
+             + " | last three (per seed) | s per 1k steps |", "|---|---|" + "---|" * (len(steps) + 2)]
+    for algo in dict.fromkeys(r["algo"] for r in runs):
+        for side, label in (("ours", "ours"), ("ogbench", "OGBench JAX")):
+            group = sorted((r for r in runs if (r["algo"], r["side"]) == (algo, side)), key=lambda r: r["seed"])
             if not group:
                 continue
-            by_step = np.array([[p["overall"] for p in r["curve"]] for r in group])
-            cells = [f"{m:.1f}" for m in by_step.mean(0)]
+            cells = []
+            for step in steps:
+                values = [p["overall"] for r in group for p in r["curve"] if p["step"] == step]
+                cells.append(f"{statistics.mean(values):.1f}" if values else "-")
             finals = [last_three(r["curve"]) for r in group]
-            speed = np.mean([r["curve"][-1]["train_seconds"] / r["steps"] * 1000 for r in group])
-            lines.append(f"| {algo} | {side} | {', '.join(str(r['seed']) for r in group)} | {' | '.join(cells)} | "
-                         f"{np.mean(finals):.1f} ({', '.join(f'{f:.0f}' for f in finals)}) | {speed:.1f} |")
-    return "\n".join(lines)
+            speed = statistics.mean(r["curve"][-1]["train_seconds"] / r["steps"] * 1000 for r in group)
+            lines.append(f"| {display_name(algo)} | {label} | " + " | ".join(cells) + f" | {mean_std(finals)} "
+                         f"({', '.join(f'{f:.0f}' for f in finals)}) | {speed:.1f} |")
+    for run in other_runs:
+        cells = [next((f"{p['overall']:.1f}" for p in run["curve"] if p["step"] == step), "-") for step in steps]
+        lines.append(f"| {display_name(run['algo'])} | ours, `train` (seed {run['seed']}, {run['entry']}) | "
+                     + " | ".join(cells) + f" | - | {run['seconds_per_1k']:.1f} |")
+    return lines
+
+
+def train_run_row(run_dir: pathlib.Path, command: str) -> dict[str, Any]:
+    """A ``sb3-nfhiql train`` run folder as a row of ``other_runs.jsonl``: its entry and seed, the curve of its
+    evaluation callback (``evaluations.npz``) and its training seconds per 1k steps (``summary.json``)."""
+    import numpy as np
+    import yaml
+
+    (config_path,) = sorted(run_dir.glob("*/config.yml"))
+    config = yaml.safe_load(config_path.read_text())
+    flags = yaml.safe_load((config_path.parent / "args.yml").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    with np.load(run_dir / "evaluations.npz") as ev:
+        curve = [dict(step=int(t), overall=100 * float(s.mean()), tasks=[100 * float(x) for x in ts])
+                 for t, s, ts in zip(ev["timesteps"], ev["successes"], ev["task_successes"])]
+    return dict(env=config_path.parent.name, algo=flags["algo"], seed=flags["seed"], entry=config["entry"],
+                command=command, curve=curve, seconds_per_1k=summary["train_seconds"] / curve[-1]["step"] * 1000,
+                final_eval=summary.get("final_eval"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -199,6 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--lr", type=float, default=3e-4)
     parser.add_argument("--out", type=pathlib.Path, required=True, help="folder of runs.jsonl and report.md")
     parser.add_argument("--report", action="store_true", help="only write the report of the runs already there")
+    parser.add_argument("--record-run", type=pathlib.Path, default=None, metavar="RUN_DIR",
+                        help="add a `sb3-nfhiql train` run folder to other_runs.jsonl (no training), then report")
+    parser.add_argument("--record-command", default=None, help="the train command of --record-run, for its row")
     return parser
 
 
@@ -206,6 +247,13 @@ def main(argv: list[str] | None = None) -> None:
     parser = build_parser()
     args = parser.parse_args(argv)
     impls = resolve_impls(args.ogbench)
+    if args.record_run is not None:
+        if not (args.record_run / "evaluations.npz").is_file() or not (args.record_run / "summary.json").is_file():
+            parser.error(f"--record-run: expected a finished train run folder (evaluations.npz, summary.json), "
+                         f"found {str(args.record_run)!r}")
+        if not args.record_command:
+            parser.error("--record-command: expected the train command of --record-run, found none")
+        args.report = True
     if impls is None and "ogbench" in args.sides and not args.report:
         parser.error(impls_error(args.ogbench))
     if "ogbench" in args.sides and not args.report and not venv_python(args.venv).is_file():
@@ -229,9 +277,12 @@ def main(argv: list[str] | None = None) -> None:
                     row = one_run(algo, side, seed, args)
                     with open(path, "a") as f:
                         f.write(json.dumps(row) + "\n")
+    if args.record_run is not None:
+        with open(args.out / "other_runs.jsonl", "a") as f:
+            f.write(json.dumps(train_run_row(args.record_run, args.record_command)) + "\n")
     runs = read_runs(path)
     if runs:
-        text = report(runs)
+        text = "\n".join(table(runs, read_runs(args.out / "other_runs.jsonl")))
         (args.out / "report.md").write_text(text + "\n")
         print(text)
 

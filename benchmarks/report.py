@@ -26,6 +26,8 @@ import numpy as np
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests import this module
 
+from ogbench_parity import last_three  # noqa: E402
+from ogbench_parity import table as parity_table  # noqa: E402
 from value_reference import corner_margin  # noqa: E402
 
 from sb3_nfhiql.algos import ALGO_PATHS, display_name  # noqa: E402
@@ -244,36 +246,12 @@ def time_budget() -> str:
 
 def parity() -> str:
     """Ours beside OGBench's JAX agents on the manipulation tasks: same data, sizes, settings, steps, episodes."""
-    folder = STUDIES / "ogbench_parity"
-    runs = [r for path in sorted(folder.glob("*/runs.jsonl")) for r in _jsonl(path)]
-    if not runs:
-        return "*Not measured yet.*\n" + _provenance("ogbench_parity")
+    folders = sorted(path.parent for path in (STUDIES / "ogbench_parity").glob("*/runs.jsonl"))
     lines = []
-    for env in dict.fromkeys(r["env"] for r in runs):
-        mine = [r for r in runs if r["env"] == env]
-        steps = sorted({p["step"] for r in mine for p in r["curve"]})
-        settings = mine[0]["ours"] or mine[0]["ogbench"]
-        lines += [f"**{env}** (batch {settings['batch_size']}, {mine[0]['eval_episodes']} episodes per task)", "",
-                  "| method | side | " + " | ".join(f"{s // 1000}k" for s in steps)
-                  + " | last three (per seed) | s per 1k steps |", "|---|---|" + "---|" * (len(steps) + 2)]
-        for algo in dict.fromkeys(r["algo"] for r in mine):
-            for side, label in (("ours", "ours"), ("ogbench", "OGBench JAX")):
-                group = sorted((r for r in mine if (r["algo"], r["side"]) == (algo, side)), key=lambda r: r["seed"])
-                if not group:
-                    continue
-                cells = []
-                for step in steps:
-                    values = [p["overall"] for r in group for p in r["curve"] if p["step"] == step]
-                    cells.append(f"{statistics.mean(values):.1f}" if values else "-")
-                finals = [statistics.mean(p["overall"] for p in r["curve"][-3:]) for r in group]
-                speed = statistics.mean(r["curve"][-1]["train_seconds"] / r["steps"] * 1000 for r in group)
-                lines.append(f"| {NAMES[algo]} | {label} | " + " | ".join(cells) + f" | {_mean_std(finals)} "
-                             f"({', '.join(f'{f:.0f}' for f in finals)}) | {speed:.1f} |")
-        for run in _jsonl(folder / env.removesuffix("-play-v0") / "other_runs.jsonl"):
-            cells = [next((f"{p['overall']:.1f}" for p in run["curve"] if p["step"] == step), "-") for step in steps]
-            lines.append(f"| {NAMES[run['algo']]} | ours, `train` (seed {run['seed']}, {run['entry']}) | "
-                         + " | ".join(cells) + f" | - | {run['seconds_per_1k']:.1f} |")
-        lines.append("")
+    for folder in folders:
+        lines += [*parity_table(_jsonl(folder / "runs.jsonl"), _jsonl(folder / "other_runs.jsonl")), ""]
+    if not lines:
+        return "*Not measured yet.*\n" + _provenance("ogbench_parity")
     return "\n".join(lines).rstrip() + "\n" + _provenance("ogbench_parity")
 
 
@@ -321,7 +299,7 @@ def summary() -> str:
                           link("value_reference")))
     parity_runs = [r for path in sorted((STUDIES / "ogbench_parity").glob("*/runs.jsonl")) for r in _jsonl(path)]
     for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in parity_runs):
-        finals = {side: [statistics.mean(p["overall"] for p in r["curve"][-3:]) for r in parity_runs
+        finals = {side: [last_three(r["curve"]) for r in parity_runs
                          if (r["env"], r["algo"], r["side"]) == (env, algo, side)] for side in ("ours", "ogbench")}
         if not (finals["ours"] and finals["ogbench"]):
             continue
@@ -338,7 +316,7 @@ def summary() -> str:
                       f"last three evaluations: ours {_mean_std(finals['ours'])} (n={len(finals['ours'])}), "
                       f"OGBench {_mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
                       link("ogbench_parity")))
-    for run in _jsonl(STUDIES / "ogbench_parity" / "cube-single" / "other_runs.jsonl"):
+    for run in (r for path in sorted((STUDIES / "ogbench_parity").glob("*/other_runs.jsonl")) for r in _jsonl(path)):
         curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
                       curve, link("ogbench_parity")))

@@ -258,4 +258,4 @@ def test_parity_runner_trains_evaluates_and_skips_finished_runs(tmp_path, monkey
     ogbench_parity.main(argv)
     assert "skip ours gcbc seed 0" in capsys.readouterr().out
     assert len(ogbench_parity.read_runs(out / "runs.jsonl")) == 1
-    assert "| gcbc | ours | 0 |" in (out / "report.md").read_text()
+    assert "| GCBC | ours | " in (out / "report.md").read_text()

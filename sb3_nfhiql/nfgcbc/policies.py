@@ -14,7 +14,7 @@ from sb3_nfhiql.common.policies import FlatGoalPolicy
 #: The flow of NF-GCBC, merged under the user's ``actor_kwargs`` key by key. Each setting is one that paper found
 #: essential: a shared context encoder on ``[s; g]`` (4x512 with LayerNorm, to 64 features), LayerNorm in the
 #: coupling nets, a learned LU mixing between the couplings, target noise 0.1 and the Tweedie step that removes it
-#: from stochastic actions (docs/algorithms.md, "NF-GCBC").
+#: from stochastic actions (docs/DESIGN.md, "Baselines on the same code").
 NFGCBC_ACTOR_KWARGS: dict[str, Any] = dict(
     n_couplings=6,
     hidden=(256, 256),
