@@ -16,48 +16,19 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from sb3_nfhiql.cli_checks import (  # noqa: F401 - the command line's public names stay importable from here
-    DEBUG_ENV_VAR,
-    DEFAULT_ALGO,
+from sb3_nfhiql.cli_checks import (
     DEFAULT_ENV,
     PROG,
-    TENSORBOARD_INSTALL,
-    USER_ERRORS,
-    MissingExtraError,
-    _check_device,
-    _check_folder,
     _check_int,
-    _kv,
-    _set_threads,
-    _space_width,
     add_common_arguments,
     add_debug,
-    check_widths,
     debug_requested,
-    error_line,
-    eval_settings,
-    goal_env_widths,
     quiet_third_party_notices,
-    require_tensorboard,
     run_reporting_errors,
 )
-from sb3_nfhiql.runs import (  # noqa: F401
-    _discard_run_dir,
-    _plain,
-    _run_config,
-    _run_ids,
-    check_model_source,
-    claim_run_dir,
-    find_run_dir,
-    holds_saved_model,
-    load_run_model,
-    model_file_name,
-    next_run_dir,
-    plot_runs,
-    success_table,
-    with_resumed_flags,
-)
-from sb3_nfhiql.training import TrainingJob, add_train_arguments, train  # noqa: F401 - importable from here
+from sb3_nfhiql.run_config import add_train_arguments
+from sb3_nfhiql.runs import check_model_source, load_run_model, plot_runs, success_table, with_resumed_flags
+from sb3_nfhiql.training import train
 
 
 # ---- parser ------------------------------------------------------------------------------------------------

@@ -132,20 +132,6 @@ def _check_int(flag: str, value: int | None, minimum: int) -> None:
         raise ValueError(f"{flag}: expected an integer >= {minimum}, found {value}")
 
 
-def eval_settings(args: argparse.Namespace, raw: dict[str, Any], where: str, n_timesteps: int) -> tuple[int, int, int]:
-    """``(eval_freq, eval_episodes, n_eval_envs)``: each flag, else the YAML entry's key, else the default.
-
-    :param raw: the resolved YAML entry, whose ``eval_freq`` and ``eval_episodes`` are defaults for the flags
-    :param where: ``file[entry]``, named in the error of a bad YAML value
-    """
-    from sb3_nfhiql.hyperparams import default_eval_episodes, default_eval_freq
-
-    eval_freq = args.eval_freq if args.eval_freq is not None else default_eval_freq(raw, n_timesteps, where)
-    eval_episodes = args.eval_episodes if args.eval_episodes is not None else default_eval_episodes(raw, where)
-    n_eval_envs = args.n_eval_envs if args.n_eval_envs is not None else min(eval_episodes, 10)
-    return eval_freq, eval_episodes, n_eval_envs
-
-
 def _check_device(device: str) -> None:
     if device == "cuda":
         import torch as th

@@ -1,5 +1,5 @@
 """Run folders in rl-zoo's layout (``LOG/ALGO/ENV_N``): claiming, discarding, finding the latest with a model,
-the run's ``config.yml``, the success table and the learning-curve plot."""
+resuming, the success table and the learning-curve plot."""
 
 from __future__ import annotations
 
@@ -325,74 +325,3 @@ def _plain(value: Any) -> Any:
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return repr(value)
-
-
-
-def _run_config(
-    args: argparse.Namespace,
-    hp: Any,
-    conf: pathlib.Path,
-    preset: str,
-    overrides: dict[str, Any],
-    n_timesteps: int,
-    eval_freq: int,
-    eval_episodes: int,
-    n_eval_envs: int,
-    log_interval: int,
-    source: str,
-    source_path: str | None,
-    episodes: int | None,
-    cli_eval_env_kwargs: dict[str, Any],
-    eval_env_kwargs: dict[str, Any],
-) -> dict[str, Any]:
-    """What ``config.yml`` records: the YAML entry's keys (``-params`` already merged in) with the values the run
-    used, plus what the command line set; ``set_by_cli`` lists the keys whose value came from a flag.
-
-    :param args: the parsed ``train`` arguments
-    :param hp: the resolved entry
-    :param conf: the YAML file read
-    :param preset: the preset used
-    :param overrides: the ``-params`` values
-    :param n_timesteps: gradient steps of the run
-    :param eval_freq: evaluation period
-    :param eval_episodes: episodes per evaluation task
-    :param n_eval_envs: envs per evaluation task
-    :param log_interval: steps between log lines
-    :param source: the dataset as named
-    :param source_path: the generated file of a built-in dataset, if any
-    :param episodes: episodes of a generated built-in dataset, if set
-    :param cli_eval_env_kwargs: ``--eval-env-kwargs``
-    :param eval_env_kwargs: the evaluation env's arguments (YAML ``env_kwargs`` updated with the flag's)
-    """
-    config: dict[str, Any] = {**_plain(hp.raw), "entry": hp.entry, "conf_file": str(conf), "preset": preset}
-    config.update(
-        n_timesteps=n_timesteps, eval_freq=eval_freq, eval_episodes=eval_episodes, n_eval_envs=n_eval_envs,
-        save_freq=args.save_freq, log_interval=log_interval, seed=args.seed, dataset=str(source),
-    )
-    cli_set = {
-        "n_timesteps": args.n_timesteps, "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes,
-        "n_eval_envs": args.n_eval_envs, "log_interval": args.log_interval, "dataset": args.dataset,
-        "dataset_fraction": args.dataset_fraction, "dataset_episodes": args.dataset_episodes,
-        "tensorboard_log": args.tensorboard_log, "eval_env_kwargs": args.eval_env_kwargs or None,
-    }
-    set_by_cli = {k for k, v in cli_set.items() if v is not None}
-    set_by_cli |= set(overrides)
-    if args.save_freq != -1:
-        set_by_cli.add("save_freq")
-    if args.seed != 0:
-        set_by_cli.add("seed")
-    if source_path is not None:
-        config["dataset_path"] = source_path
-    if args.dataset_fraction is not None:
-        config["dataset_fraction"] = args.dataset_fraction
-    if episodes is not None:
-        config["dataset_episodes"] = episodes
-    if args.tensorboard_log is not None:
-        config["tensorboard_log"] = args.tensorboard_log
-    if cli_eval_env_kwargs:
-        # env_kwargs stays the YAML's (training and evaluation envs, read back by `enjoy`); these were for evaluation.
-        config["eval_env_kwargs"] = _plain(eval_env_kwargs)
-    config["set_by_cli"] = sorted(set_by_cli)
-    return config
-
-

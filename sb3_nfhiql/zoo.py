@@ -84,13 +84,14 @@ def prepare_train_argv(argv: list[str], conf_path: str | os.PathLike | None = No
         which the caller deletes (:func:`main` writes into a temporary folder that it removes afterwards)
     :return: the arguments for ``rl_zoo3.train``
     """
-    from sb3_nfhiql.hyperparams import default_config_path, default_eval_episodes, entry_int, read_hyperparams
+    from sb3_nfhiql.run_config import RunConfig, TrainFlags
 
     algo = _flag_value(argv, "--algo") or "nfhiql"
     env_id = _flag_value(argv, "--env") or "pointmaze-medium-navigate-v0"
-    preset = _flag_value(argv, "--preset") or "reference"
-    conf = _flag_value(argv, "-conf", "--conf-file") or str(default_config_path(algo))
-    hp = read_hyperparams(conf, env_id, get_algo(algo), preset)
+    # The entry as `sb3-nfhiql train` resolves it (the same merge, checks and eval defaults); the zoo trains it.
+    config = RunConfig.resolve(TrainFlags(algo=algo, env=env_id, preset=_flag_value(argv, "--preset") or "reference",
+                                          conf_file=_flag_value(argv, "-conf", "--conf-file")))
+    hp = config.hp
     cli_keys = ("eval_episodes", "eval_freq", "env_kwargs", "dataset")  # ours, not the zoo's: passed as flags
     entry: dict[str, Any] = {k: v for k, v in hp.raw.items() if k not in cli_keys}
     entry["dataset"] = hp.dataset or env_id
@@ -110,12 +111,11 @@ def prepare_train_argv(argv: list[str], conf_path: str | os.PathLike | None = No
         out += ["--env", env_id]
     if hp.env_kwargs and "--eval-env-kwargs" not in out:
         out += ["--eval-env-kwargs", *(f"{k}:{v!r}" for k, v in hp.env_kwargs.items())]
-    where = f"{conf}[{hp.entry!r}]"
     if "--eval-freq" not in out and "eval_freq" in hp.raw:
-        out += ["--eval-freq", str(entry_int(hp.raw, "eval_freq", 0, where))]
+        out += ["--eval-freq", str(config.eval_freq)]
     if "--eval-episodes" not in out and "eval_episodes" in hp.raw:
         # The zoo counts episodes over all tasks of the env (they cycle); five tasks, so five times ours.
-        out += ["--eval-episodes", str(5 * default_eval_episodes(hp.raw, where))]
+        out += ["--eval-episodes", str(5 * config.eval_episodes)]
     return out
 
 
@@ -171,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     :param argv: the arguments (default ``sys.argv[1:]``)
     """
-    from sb3_nfhiql.cli import debug_requested, quiet_third_party_notices, run_reporting_errors
+    from sb3_nfhiql.cli_checks import debug_requested, quiet_third_party_notices, run_reporting_errors
 
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -24,7 +24,7 @@ LAYERS = {
     **dict.fromkeys(ALGORITHMS, 3),
     "evaluation": 4, "deploy": 4,
     "algos": 5, "hyperparams": 5, "cli": 5, "cli_checks": 5, "runs": 5, "run_files": 5, "rollouts": 5, "zoo": 5,
-    "training": 5,
+    "training": 5, "run_config": 5,
     "tune": 5,
     "__init__": 5, "__main__": 5,
 }
@@ -146,3 +146,15 @@ def test_no_import_cycle() -> None:
     for module in sorted(graph):
         if module not in state:
             visit(module, [module])
+
+
+def test_no_function_is_longer_than_a_screen() -> None:
+    """A function over ~100 lines holds more than one step (the 0.7 `train` held 165, `optimize` 206)."""
+    long = []
+    for path in _modules():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > 100:
+                    long.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.name} ({lines} lines)")
+    assert not long, long

@@ -264,13 +264,13 @@ def test_a_time_budget_study_trains_as_many_steps_as_fit(tiny) -> None:
 
 
 def test_the_pruner_stops_a_trial_at_an_evaluation(tiny, monkeypatch) -> None:
-    import sb3_nfhiql.tune.optimize as optimize_module
+    import sb3_nfhiql.tune.studies as studies_module
 
     class AlwaysPrune(optuna.pruners.BasePruner):
         def prune(self, study, trial) -> bool:
             return True
 
-    monkeypatch.setattr(optimize_module, "_make_pruner", lambda name, n: AlwaysPrune())
+    monkeypatch.setattr(studies_module, "make_pruner", lambda name, n: AlwaysPrune())
     study = optimize("gcbc", ENV, n_trials=1, n_timesteps=4, eval_freq=2, eval_episodes=1,
                      log_folder=str(tiny["root"] / "pruned"), conf_file=str(tiny["conf"] / "gcbc.yml"), device="cpu",
                      verbose=0)
@@ -373,12 +373,12 @@ def test_sweep_checkpoints_at_the_entrys_eval_freq(tiny, tmp_path) -> None:
     kwargs = dict(preset="reference", n_timesteps=12, eval_episodes=1, dataset=None, dataset_episodes=None,
                   data_dir=None, conf_file=str(conf), log_folder=tmp_path, threads=1, device="cpu", params=None)
     (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=None, **kwargs)
-    assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "5"  # where train evaluates: the entry's
+    assert spec["flags"]["save_freq"] == 5  # where train evaluates: the entry's
     (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=4, **kwargs)
-    assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "4"
+    assert spec["flags"]["save_freq"] == 4
     for never in (0, -1):  # no evaluation: the checkpoints fall at each quarter, so the run can still resume
         (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], eval_freq=never, **kwargs)
-        assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "3"
+        assert spec["flags"]["save_freq"] == 3
 
 
 def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None:
@@ -389,7 +389,7 @@ def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None
     (spec,), _ = plan_runs(["nfhiql"], [ENV], [1.0], [0], preset="reference", n_timesteps=4, eval_freq=2,
                            eval_episodes=1, dataset=None, dataset_episodes=None, data_dir=None,
                            conf_file=str(tiny["conf"]), log_folder=tmp_path, threads=1, device="cpu", params=None)
-    assert spec["argv"][spec["argv"].index("--save-freq") + 1] == "2"  # checkpoints at each evaluation
+    assert spec["flags"]["save_freq"] == 2  # checkpoints at each evaluation
     run = pathlib.Path(run_one(spec)["run_dir"])
     straight = get_algo("nfhiql").load(run / f"{ENV}.zip", device="cpu")
     assert stopped_run(spec) is None  # finished: nothing to resume

@@ -318,7 +318,8 @@ def test_failed_run_leaves_no_folder_but_a_run_with_a_checkpoint_keeps_it(inputs
 
 
 def test_config_records_the_cli_values_and_enjoy_skips_runs_without_a_model(inputs, tmp_path) -> None:
-    from sb3_nfhiql.cli import find_run_dir, main
+    from sb3_nfhiql.cli import main
+    from sb3_nfhiql.runs import find_run_dir
 
     logs = tmp_path / "logs"
     assert main(_train_argv(inputs, logs, "-n", "3", "--dataset-fraction", "0.7", "--eval-episodes", "2",

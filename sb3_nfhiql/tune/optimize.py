@@ -18,24 +18,20 @@ written beside it.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import pathlib
 import socket
 import sys
 import threading
 import time
-import warnings
 from collections.abc import Sequence
 from typing import Any
 
-from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget, gemm_gflops
+from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget
 from sb3_nfhiql.evaluation import GoalEvalCallback
-from sb3_nfhiql.tune.engines import is_journal_path, journal_storage, require
+from sb3_nfhiql.tune.engines import is_journal_path, require
 from sb3_nfhiql.tune.spaces import SPACES, get_space, merge_hyperparams
+from sb3_nfhiql.tune.studies import PRUNERS, SAMPLERS, StudySettings, make_sampler, open_study, retry_dead_trials
 
-SAMPLERS = ("tpe", "random")
-PRUNERS = ("median", "none")
 # Offset of the env seeds of tuning evaluations: never one a reported evaluation uses (train: seed .. seed+5000).
 TUNING_SEED_OFFSET = 10_000
 # The step cap of a time-budget study without -n: the budget, not a step count, ends its trials.
@@ -70,105 +66,6 @@ class TrialEvalCallback(GoalEvalCallback):
         return keep_going
 
 
-def _check(name: str, value: Any, ok: bool, expected: str) -> None:
-    if not ok:
-        raise ValueError(f"{name}: expected {expected}, found {value!r}")
-
-
-def load_training_dataset(source: str, dataset_kwargs: dict[str, Any], fraction: float | None, seed: int,
-                          verbose: int) -> Any:
-    """The dataset ``sb3-nfhiql train`` loads for an entry: a built-in name is generated on first use.
-
-    :param source: dataset path or name
-    :param dataset_kwargs: the entry's ``dataset_kwargs`` (``generate_episodes`` sizes a generated dataset)
-    :param fraction: share of the episodes to keep (None: all)
-    :param seed: seed of the episode choice
-    :param verbose: 0 silent
-    """
-    from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path, load_dataset
-
-    dataset_kwargs = dict(dataset_kwargs)
-    episodes = dataset_kwargs.pop("generate_episodes", None)
-    if source in BUILTIN_DATASETS:
-        source = str(builtin_dataset_path(source, num_episodes=episodes, n_workers=min(os.cpu_count() or 1, 4),
-                                          verbose=verbose))
-    return load_dataset(source, fraction=fraction, seed=seed, **dataset_kwargs)
-
-
-def _storage(storage: str | None, study_dir: pathlib.Path) -> tuple[Any, str]:
-    optuna = require("optuna")
-    if storage is None:
-        path = study_dir / "journal.log"
-        return journal_storage(path), str(path)
-    if is_journal_path(storage):
-        return journal_storage(storage), storage
-    # An RDB URL: heartbeats let any process mark a trial whose process died as failed and retry it once.
-    retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # heartbeats are marked experimental
-        if retry is not None:  # Optuna >= 4.9; failed_trial_callback is deprecated there
-            callback = {"heartbeat_stale_trial_callback": retry(max_retry=1)}
-        else:
-            callback = {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)}
-        rdb = optuna.storages.RDBStorage(storage, heartbeat_interval=60, grace_period=180, **callback)
-    return rdb, storage
-
-
-def _retry_dead_trials(study: Any, worker: str) -> int:
-    """Re-queue the trials left RUNNING by dead processes of this host (a journal has no heartbeat); trials of
-    other hosts may be alive and are left alone."""
-    from optuna.trial import TrialState
-
-    host = worker.rpartition(":")[0]
-    retried = 0
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        other_host, _, pid = str(t.user_attrs.get("worker", "")).rpartition(":")
-        if other_host != host or not pid.isdigit():
-            continue
-        try:
-            os.kill(int(pid), 0)
-            continue  # still running
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue  # alive, another user's
-        study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
-        study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
-        retried += 1
-    return retried
-
-
-def _env_widths(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, int | None]:
-    import numpy as np
-
-    from sb3_nfhiql.envs import make_goal_env
-
-    env = make_goal_env(env_id, **env_kwargs)
-    try:
-        obs = env.observation_space
-        return {"observation": int(np.prod(obs["observation"].shape)), "goal": int(np.prod(obs["desired_goal"].shape)),
-                "action": int(np.prod(env.action_space.shape))}
-    finally:
-        env.close()
-
-
-def _make_sampler(name: str, seed: int) -> Any:
-    optuna = require("optuna")
-    if name == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # multivariate TPE is marked experimental
-        return optuna.samplers.TPESampler(n_startup_trials=10, seed=seed, multivariate=True)
-
-
-def _make_pruner(name: str, n_timesteps: int) -> Any:
-    optuna = require("optuna")
-    if name == "none":
-        return optuna.pruners.NopPruner()
-    # Steps are gradient steps: no trial is stopped in its first third, nor before 5 trials have finished.
-    return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=n_timesteps // 3)
-
-
 def optimize(
     algo: str,
     env_id: str,
@@ -198,7 +95,9 @@ def optimize(
     space: str | None = None,
     time_budget: float | None = None,
 ) -> Any:
-    """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``.
+    """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``. Each trial
+    is the :class:`~sb3_nfhiql.training.TrainingJob` of the resolved entry with the sampled values laid over it,
+    without a run folder (:func:`run_study`).
 
     :param algo: algorithm name (one of :data:`sb3_nfhiql.tune.spaces.SAMPLERS`)
     :param env_id: goal env id, also the YAML key and, by default, the dataset name
@@ -213,8 +112,7 @@ def optimize(
         processes of one study (default: ``LOG/optuna/STUDY/journal.log``)
     :param study_name: the study (default ``ALGO-ENV``, plus ``@PRESET`` for a preset)
     :param sampler: ``"tpe"`` or ``"random"``
-    :param pruner: ``"median"`` or ``"none"`` (default ``"median"``, ``"none"`` with ``time_budget``: trials then
-        reach their evaluations at different steps, which a median over steps cannot compare)
+    :param pruner: ``"median"`` or ``"none"`` (default ``"median"``, ``"none"`` with ``time_budget``)
     :param n_jobs: trials run at once by this process (threads; -1: one per core)
     :param log_folder: root of the logs; the study folder is ``LOG/optuna/STUDY``
     :param conf_file: YAML hyperparameters (default ``zoo_configs/ALGO.yml``)
@@ -238,123 +136,116 @@ def optimize(
         this machine's GEMM rate (``gemm_gflops``), and each trial its steps and training seconds: budgets are
         comparable across machines only at the same threads per trial, scaled by the GEMM rate
     """
-    from sb3_nfhiql.algos import get_algo
-    from sb3_nfhiql.hyperparams import default_config_path, default_eval_episodes, default_eval_freq, read_hyperparams
+    from sb3_nfhiql.run_config import RunConfig, TrainFlags
 
-    space_name = space if space is not None else ("cpu" if preset == "cpu" else "reference")
-    sample = get_space(algo, space_name)
-    algo_cls = get_algo(algo)
-    _check("n_trials", n_trials, isinstance(n_trials, int) and n_trials >= 1, "an integer >= 1")
-    _check("n_jobs", n_jobs, isinstance(n_jobs, int) and (n_jobs >= 1 or n_jobs == -1), "an integer >= 1 or -1")
-    _check("sampler", sampler, sampler in SAMPLERS, f"one of {SAMPLERS}")
-    _check("time_budget", time_budget, time_budget is None or (isinstance(time_budget, (int, float))
-                                                               and time_budget > 0), "None or minutes > 0")
-    if pruner is None:
-        pruner = "median" if time_budget is None else "none"
-    _check("pruner", pruner, pruner in PRUNERS, f"one of {PRUNERS}")
-    if time_budget is not None and pruner != "none":
-        raise ValueError(f"pruner: expected 'none' with a time budget (trials reach each evaluation at a different "
-                         f"step, so a median over steps compares nothing), found {pruner!r}")
-    _check("max_total_trials", max_total_trials, max_total_trials is None or max_total_trials >= 1, "None or >= 1")
-    optuna = require("optuna", "sb3-nfhiql optimize")
+    settings = StudySettings(n_trials=n_trials, storage=storage, study_name=study_name, sampler=sampler,
+                             pruner=pruner, n_jobs=n_jobs, max_total_trials=max_total_trials, space=space,
+                             time_budget=time_budget)
+    preset = preset or "reference"
+    get_space(algo, settings.space_name(preset))  # an unknown algorithm or space, before anything is read
+    require("optuna", "sb3-nfhiql optimize")
     if threads is None and n_jobs != 1:
         # Parallel trials share torch's one thread pool: more threads than cores in all makes every step crawl
         # (an NF-HIQL step at the @cpu sizes: 48 ms with 1 thread, 960 ms with 2 beside other work on 2 cores).
         cores = os.cpu_count() or 1
         threads = max(1, cores // (cores if n_jobs == -1 else n_jobs))
+    if n_timesteps is None and time_budget is not None:
+        n_timesteps = NO_STEP_CAP
+    flags = TrainFlags(algo=algo, env=env_id, dataset=dataset, n_timesteps=n_timesteps, eval_freq=eval_freq,
+                       eval_episodes=eval_episodes, log_folder=log_folder, conf_file=conf_file, preset=preset,
+                       seed=seed, threads=threads, dataset_fraction=dataset_fraction, device=device,
+                       n_eval_envs=n_eval_envs, verbose=verbose, no_progress=True)
+    return run_study(RunConfig.resolve(flags, overrides=overrides, eval_env_kwargs=eval_env_kwargs), settings)
+
+
+def run_study(config: Any, settings: StudySettings) -> Any:
+    """The study of ``settings``, whose trials train ``config`` with sampled values; the ``optuna.Study``.
+
+    :param config: the run every trial starts from (:class:`~sb3_nfhiql.run_config.RunConfig`)
+    :param settings: the search
+    """
     import torch as th
 
-    if threads is not None:
-        _check("threads", threads, threads >= 1, "an integer >= 1")
-        th.set_num_threads(threads)
+    from sb3_nfhiql.training import TrainingJob
 
-    preset = preset or "reference"
-    conf = pathlib.Path(conf_file) if conf_file else default_config_path(algo)
-    hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=overrides)
-    if n_timesteps is None:
-        n_timesteps = NO_STEP_CAP if time_budget is not None else hp.n_timesteps
-    n_timesteps = int(n_timesteps)
-    _check("n_timesteps", n_timesteps, n_timesteps >= 1, "an integer >= 1")
-    where = f"{conf}[{hp.entry!r}]"
-    eval_freq = eval_freq if eval_freq is not None else default_eval_freq(hp.raw, n_timesteps, where)
-    eval_episodes = eval_episodes if eval_episodes is not None else default_eval_episodes(hp.raw, where)
-    _check("eval_episodes", eval_episodes, eval_episodes >= 1, "an integer >= 1")
-    env_kwargs = {**hp.env_kwargs, **(eval_env_kwargs or {})}
-    env_widths = _env_widths(env_id, env_kwargs)  # a wrong env id fails now, not after the dataset is generated
-
-    study_name = study_name or f"{algo}-{env_id}" + ("" if preset == "reference" else f"@{preset}")
-    study_dir = pathlib.Path(log_folder) / "optuna" / study_name.replace("/", "_")
-    study_dir.mkdir(parents=True, exist_ok=True)
-    storage_obj, storage_text = _storage(storage, study_dir)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)  # one line per trial of ours instead
-    study = optuna.create_study(storage=storage_obj, study_name=study_name, direction="maximize",
-                                pruner=_make_pruner(pruner, n_timesteps), load_if_exists=True)
-    started_with = study.user_attrs.get("space", "reference" if study.trials else space_name)
-    # The same parameter names with other ranges would make the sampler's history and best.yml lie.
-    _check("space", space_name, started_with == space_name, f"{started_with!r}, the space study {study_name!r} "
-           "was started with (or another --study-name)")
-    budget_started = study.user_attrs.get("time_budget_minutes", time_budget) if study.trials else time_budget
-    # A study's objective is success at its budget: trials of another budget would be ranked as if comparable.
-    _check("time_budget", time_budget, budget_started == time_budget,
-           f"{budget_started!r} minutes, the budget study {study_name!r} was started with (or another --study-name)")
+    require("optuna", "sb3-nfhiql optimize")
+    if config.flags.threads is not None:
+        th.set_num_threads(config.flags.threads)
+    data = TrainingJob(config).load_dataset()  # once, for every trial; a wrong env id fails before the download
+    study, study_dir, storage_text = open_study(config, settings)
     worker = f"{socket.gethostname()}:{os.getpid()}"
-    retried = _retry_dead_trials(study, worker) if storage is None or is_journal_path(storage) else 0
+    retried = retry_dead_trials(study, worker) if settings.storage is None or is_journal_path(settings.storage) else 0
     existing = len(study.trials)
-    sampler_seed = seed + existing
-    if storage is not None:  # processes joining a shared study at once would otherwise draw the same trials
+    sampler_seed = config.flags.seed + existing
+    if settings.storage is not None:  # processes joining a shared study at once would otherwise draw the same trials
         sampler_seed += os.getpid()
-    study.sampler = _make_sampler(sampler, sampler_seed)
-    # What the outputs need, stored in the study so that any process attached to it can write them.
-    attrs = {"command": " ".join(sys.argv), "algo": algo, "env_id": env_id, "entry": hp.entry,
-             "base_entry": json.dumps(hp.raw, default=str), "n_timesteps": n_timesteps,
-             "eval_episodes": eval_episodes, "space": space_name, "time_budget_minutes": time_budget,
-             "threads": th.get_num_threads()}
-    if "gemm_gflops" not in study.user_attrs:  # measured once per study, not at every resume
-        attrs["gemm_gflops"] = gemm_gflops()
-    for key, value in attrs.items():
-        if key not in study.user_attrs:
-            study.set_user_attr(key, value)
-    if verbose:
-        print(f"Study {study_name!r} in {storage_text}: {existing} trials so far"
-              + (f", {retried} re-queued from dead processes" if retried else "") + f" (entry {hp.entry!r} of {conf})")
+    study.sampler = make_sampler(settings.sampler, sampler_seed)
+    if config.flags.verbose:
+        print(f"Study {study.study_name!r} in {storage_text}: {existing} trials so far"
+              + (f", {retried} re-queued from dead processes" if retried else "")
+              + f" (entry {config.hp.entry!r} of {config.conf})")
+    objective = _objective(config, settings, data, worker)
+    finished = [0]
+    callbacks: list[Any] = [_progress(config.flags.verbose, finished, settings)]
+    run_trials: int | None = settings.n_trials
+    if settings.max_total_trials is not None:
+        from optuna.study import MaxTrialsCallback
+        from optuna.trial import TrialState
 
-    source = dataset or hp.dataset or env_id
-    algo_kwargs = dict(hp.algo_kwargs)
-    dataset_kwargs = dict(algo_kwargs.pop("dataset_kwargs", None) or {})
-    data = load_training_dataset(source, dataset_kwargs, dataset_fraction, seed, verbose)  # once, for every trial
-    found = {"observation": data.obs_dim, "goal": data.goal_dim, "action": data.action_dim}
-    wrong = [f"{k} width {found[k]} (the env's: {w})" for k, w in env_widths.items() if w is not None and found[k] != w]
-    if wrong:  # every trial would train, then fail at its first evaluation
-        raise ValueError(f"dataset {source!r}: expected the widths of the env {env_id!r}, found {'; '.join(wrong)}")
-    if verbose:
-        print(f"Dataset: {data!r}")
-    n_eval_envs = n_eval_envs or min(eval_episodes, 10)
-    log_interval = max(min(n_timesteps // 20, 5000), 1)
+        states = (TrialState.COMPLETE, TrialState.PRUNED)
+        if len(study.get_trials(deepcopy=False, states=states)) >= settings.max_total_trials:
+            run_trials = 0
+        else:
+            callbacks.append(MaxTrialsCallback(settings.max_total_trials, states=states))
+            run_trials = None
+    started = time.time()
+    try:
+        if run_trials != 0:
+            study.optimize(objective, n_trials=run_trials, n_jobs=settings.n_jobs, callbacks=callbacks,
+                           gc_after_trial=True, catch=CAUGHT)
+    finally:
+        from sb3_nfhiql.tune.report import write_study_outputs
+
+        lines = write_study_outputs(study, study_dir)
+        if config.flags.verbose:
+            print(f"{finished[0]} trials in {time.time() - started:.0f} s; {_best_text(study)}")
+            print("\n".join(lines))
+    return study
+
+
+def _objective(config: Any, settings: StudySettings, data: Any, worker: str) -> Any:
+    """A trial: the job of ``config`` with the space's sampled values merged into its constructor arguments,
+    trained on ``data`` with the trial's evaluation (and time budget); the final model's success."""
+    from sb3_nfhiql.common.utils import NonFiniteError
+    from sb3_nfhiql.training import TrainingJob
+
+    optuna = require("optuna", "sb3-nfhiql optimize")
+    sample = get_space(config.flags.algo, settings.space_name(config.preset))
+    budget = settings.time_budget
 
     def objective(trial: Any) -> float:
-        from sb3_nfhiql.common.utils import NonFiniteError
-
-        eval_seed = seed + TUNING_SEED_OFFSET + trial.number
+        eval_seed = config.flags.seed + TUNING_SEED_OFFSET + trial.number
         trial.set_user_attr("worker", worker)
         trial.set_user_attr("eval_seed", eval_seed)
-        kwargs = merge_hyperparams(algo_kwargs, sample(trial))
+        job = TrainingJob(config.replace(algo_kwargs=merge_hyperparams(config.algo_kwargs, sample(trial)),
+                                         verbose=0))
         callback = TrialEvalCallback(
-            trial, env_id, eval_freq=eval_freq, episodes_per_task=eval_episodes, n_envs=n_eval_envs, seed=eval_seed,
-            env_kwargs=env_kwargs, verbose=0,
+            trial, config.env_id, eval_freq=config.eval_freq, episodes_per_task=config.eval_episodes,
+            n_envs=config.n_eval_envs, seed=eval_seed, env_kwargs=dict(config.eval_env_kwargs), verbose=0,
         )
         callbacks: list[Any] = [callback]
-        if time_budget is not None:
-            callbacks.append(StopTrainingOnTimeBudget(60 * time_budget, exclude=[callback]))
+        if budget is not None:
+            callbacks.append(StopTrainingOnTimeBudget(60 * budget, exclude=[callback]))
         try:
-            model = algo_cls(hp.policy, env=None, dataset=data, seed=seed, device=device, verbose=0, **kwargs)
-            model.learn(n_timesteps, callback=callbacks, log_interval=log_interval)
+            model = job.prepare(dataset=data)
+            job.learn(callbacks)
         except NonFiniteError as exc:  # these hyperparameters diverge: a bad result, not a broken search
             trial.set_user_attr("error", str(exc))
             raise optuna.TrialPruned(str(exc)) from exc
         except CAUGHT as exc:  # the trial fails (study.optimize catches it); its table row says why
             trial.set_user_attr("error", f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000])
             raise
-        if time_budget is not None:
+        if budget is not None:
             trial.set_user_attr("steps", model.num_timesteps)
             trial.set_user_attr("training_seconds", round(callbacks[-1].training_seconds(), 1))
         if callback.pruned:
@@ -364,15 +255,20 @@ def optimize(
         assert callback.last_result is not None
         return callback.last_result.overall_success
 
-    lock, finished = threading.Lock(), [0]
-    total = max_total_trials if max_total_trials is not None else n_trials
+    return objective
+
+
+def _progress(verbose: int, finished: list[int], settings: StudySettings) -> Any:
+    """The study callback printing one line per finished trial (``finished[0]`` counts them)."""
+    lock = threading.Lock()
+    total = settings.max_total_trials if settings.max_total_trials is not None else settings.n_trials
 
     def progress(study: Any, trial: Any) -> None:
-        if not verbose:
-            return
         with lock:
             finished[0] += 1
             count = finished[0]
+        if not verbose:
+            return
         best = _best_text(study)
         value = "" if trial.value is None else f" success {trial.value:.3f}"
         seconds = (trial.datetime_complete - trial.datetime_start).total_seconds() if trial.datetime_complete else 0.0
@@ -383,31 +279,7 @@ def optimize(
         print(f"[trial {trial.number}; {count}/{total}] {trial.state.name}{value} in {seconds:.0f} s | {best} | "
               f"{params}" + (f" | {str(error).splitlines()[0][:200]}" if error else ""), flush=True)
 
-    callbacks: list[Any] = [progress]
-    run_trials: int | None = n_trials
-    if max_total_trials is not None:
-        from optuna.study import MaxTrialsCallback
-        from optuna.trial import TrialState
-
-        states = (TrialState.COMPLETE, TrialState.PRUNED)
-        if len(study.get_trials(deepcopy=False, states=states)) >= max_total_trials:
-            run_trials = 0
-        else:
-            callbacks.append(MaxTrialsCallback(max_total_trials, states=states))
-            run_trials = None
-    started = time.time()
-    try:
-        if run_trials != 0:
-            study.optimize(objective, n_trials=run_trials, n_jobs=n_jobs, callbacks=callbacks, gc_after_trial=True,
-                           catch=CAUGHT)
-    finally:
-        from sb3_nfhiql.tune.report import write_study_outputs
-
-        lines = write_study_outputs(study, study_dir)
-        if verbose:
-            print(f"{finished[0]} trials in {time.time() - started:.0f} s; {_best_text(study)}")
-            print("\n".join(lines))
-    return study
+    return progress
 
 
 def _best_text(study: Any) -> str:

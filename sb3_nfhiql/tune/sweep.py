@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import itertools
 import json
 import os
@@ -89,17 +90,9 @@ def _results(run_dir: pathlib.Path) -> dict[str, Any]:
     return out
 
 
-def _parse_train(argv: list[str]) -> Any:
-    """A run's ``train`` command line, parsed as ``sb3-nfhiql train`` parses it (without importing the CLI, which
-    imports this module)."""
-    from sb3_nfhiql.training import train_parser
-
-    return train_parser().parse_args(argv[1:] if argv and argv[0] == "train" else argv)
-
-
 def stopped_run(spec: dict[str, Any]) -> pathlib.Path | None:
     """The folder of an earlier attempt at this run that stopped after a checkpoint and before its final model:
-    a run folder of the same algorithm and env whose saved ``train`` arguments are this run's.
+    a run folder of the same algorithm and env whose saved ``train`` flags (``args.yml``) are this run's.
 
     :param spec: a run spec of :func:`plan_runs`
     """
@@ -107,14 +100,14 @@ def stopped_run(spec: dict[str, Any]) -> pathlib.Path | None:
 
     from sb3_nfhiql.runs import latest_checkpoint
 
-    wanted = {k: v for k, v in vars(_parse_train(spec["argv"])).items() if k != "func"}
+    wanted = {**spec["flags"], "resume_from": None}
     root = pathlib.Path(wanted["log_folder"]) / spec["algo"]
     for saved in sorted(root.glob(f"{spec['env']}_*/{spec['env']}/args.yml")):
         run_dir = saved.parent.parent
         if (run_dir / f"{spec['env']}.zip").exists() or latest_checkpoint(run_dir) is None:
             continue
         args = {k: v for k, v in (yaml.safe_load(saved.read_text()) or {}).items() if k in wanted}
-        if {**args, "resume_from": None} == {**wanted, "resume_from": None}:
+        if {**args, "resume_from": None} == wanted:
             return run_dir
     return None
 
@@ -127,10 +120,12 @@ def _failed_row(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
-    """Train one run with ``sb3-nfhiql train``'s own parser and function, its output into a log file; the row for
-    ``runs.jsonl``. A failure is caught and returned as a row (status ``failed``, the error and its traceback).
+    """Train one run as ``sb3-nfhiql train`` does (its job, from the run's flags), its output into a log file; the
+    row for ``runs.jsonl``. A failure is caught and returned as a row (status ``failed``, the error and its
+    traceback).
 
-    :param spec: the key fields, ``argv`` (the ``train`` command line), ``log`` (the log file) and ``settings``
+    :param spec: the key fields, ``flags`` (:class:`~sb3_nfhiql.run_config.TrainFlags` as plain data), ``log``
+        (the log file) and ``settings``
     """
     started = time.time()
     row = {**_failed_row(spec), "error": None, "host": socket.gethostname()}
@@ -140,22 +135,23 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     try:
         # Line-buffered, so that `tail -f` on a run's log follows it (an NF-HIQL run fills a block in ~30 min).
         with open(log, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
-            from sb3_nfhiql.training import train
+            from sb3_nfhiql import training
+            from sb3_nfhiql.run_config import TrainFlags
 
-            argv = list(spec["argv"])
+            flags = TrainFlags(**spec["flags"])
             stopped = stopped_run(spec)
             if stopped is not None:
-                argv += ["--resume-from", str(stopped)]
-            print("sb3-nfhiql " + " ".join(argv), flush=True)
+                flags = dataclasses.replace(flags, resume_from=str(stopped))
+            print(flags.command_line(), flush=True)
             try:
-                run_dir = train(_parse_train(argv))
+                run_dir = training.train(flags)
             except BaseException:
                 traceback.print_exc()
                 raise
         row.update(_results(run_dir), status="ok")
         shutil.move(str(log), run_dir / "train.log")  # beside the model it describes
         log = run_dir / "train.log"
-    except (Exception, SystemExit) as exc:  # SystemExit: argparse refusing a flag
+    except Exception as exc:
         row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"[:2000]
     row.update(seconds=round(time.time() - started, 1), run_dir=None if run_dir is None else str(run_dir),
                log=str(log))
@@ -203,13 +199,12 @@ def plan_runs(
     :param device: torch device of each run
     :param params: see :func:`sweep`
     :param save_freq: see :func:`sweep`
-    :return: ``(specs, built-in dataset names)``; a spec holds the key fields, the ``train`` command line
-        (``argv``), its log file (``log``), its torch ``threads`` and ``device``, and the settings recorded with
-        its row
+    :return: ``(specs, built-in dataset names)``; a spec holds the key fields, the run's ``train`` flags as plain
+        data (``flags``, :meth:`~sb3_nfhiql.run_config.TrainFlags.as_dict`), its log file (``log``), its torch
+        ``threads`` and ``device``, and the settings recorded with its row
     """
-    from sb3_nfhiql.algos import get_algo
     from sb3_nfhiql.datasets import BUILTIN_DATASETS
-    from sb3_nfhiql.hyperparams import default_eval_freq, parse_overrides, read_hyperparams
+    from sb3_nfhiql.run_config import RunConfig, TrainFlags
 
     for name, values in (("algos", algos), ("envs", envs), ("fractions", fractions), ("seeds", seeds)):
         _check(name, values, len(values) > 0, "at least one value")
@@ -220,46 +215,38 @@ def plan_runs(
     for name, value in (("n_timesteps", n_timesteps), ("eval_episodes", eval_episodes),
                         ("dataset_episodes", dataset_episodes)):
         _check(name, value, value is None or value >= 1, "None or an integer >= 1")
-    overrides = parse_overrides(list(params) if params else None)
     builtins: set[str] = set()
     specs = []
     for algo, env in itertools.product(algos, envs):
         conf = _conf_for(conf_file, algo)
-        hp = read_hyperparams(conf, env, get_algo(algo), preset, overrides=overrides)  # every entry, before any run
-        source = dataset or hp.dataset
+        base = TrainFlags(algo=algo, env=env, log_folder=str(log_folder), preset=preset, threads=threads,
+                          device=device, no_progress=True, conf_file=str(conf.resolve()), dataset=dataset,
+                          dataset_episodes=dataset_episodes, n_timesteps=n_timesteps, eval_freq=eval_freq,
+                          eval_episodes=eval_episodes, hyperparams=list(params) if params else None)
+        # Every entry and flag, before any run; the device is the workers' (a driver may have no GPU).
+        entry_dataset = RunConfig.resolve(dataclasses.replace(base, device="cpu")).hp.dataset
+        source = dataset or entry_dataset
         if source is None and data_dir is not None and env not in BUILTIN_DATASETS:
             source = str(pathlib.Path(data_dir).expanduser() / f"{env}.npz")
         if source is not None and str(source) not in BUILTIN_DATASETS:
             source = str(pathlib.Path(source).expanduser().resolve())  # workers may run in another folder
             _check("dataset", source, pathlib.Path(source).exists(), "an existing path or a built-in name")
-        if (source or env) in BUILTIN_DATASETS:
-            builtins.add(source or env)
-        run_steps = n_timesteps or hp.n_timesteps
-        train_eval_freq = eval_freq if eval_freq is not None else default_eval_freq(
-            hp.raw, run_steps, f"{conf}[{hp.entry!r}]")
+        base = dataclasses.replace(base, dataset=source)
+        config = RunConfig.resolve(dataclasses.replace(base, device="cpu"))
+        if config.source in BUILTIN_DATASETS:
+            builtins.add(config.source)
         # A run that never evaluates (period <= 0) still checkpoints, or a stopped one could not resume.
-        period = save_freq or (train_eval_freq if train_eval_freq > 0 else max(run_steps // 4, 1))
+        period = save_freq or (config.eval_freq if config.eval_freq > 0 else max(config.n_timesteps // 4, 1))
+        settings = {"preset": preset, "n_timesteps": config.n_timesteps, "eval_freq": eval_freq,
+                    "eval_episodes": eval_episodes, "dataset": source,
+                    "dataset_episodes": dataset_episodes, "conf": str(conf), "params": list(params or [])}
         for fraction, seed in itertools.product(fractions, seeds):
-            argv = ["train", "--algo", algo, "--env", env, "-f", str(log_folder), "--preset", preset,
-                    "--seed", str(seed), "--threads", str(threads), "--device", device, "--no-progress",
-                    "-conf", str(conf.resolve())]
-            if float(fraction) != 1.0:
-                argv += ["--dataset-fraction", repr(float(fraction))]
-            argv += ["--save-freq", str(period)]
-            for flag, value in (("--dataset", source),
-                                ("--dataset-episodes", dataset_episodes), ("-n", n_timesteps),
-                                ("--eval-freq", eval_freq), ("--eval-episodes", eval_episodes)):
-                if value is not None:
-                    argv += [flag, str(value)]
-            if params:
-                argv += ["-params", *params]
-            settings = {"preset": preset, "n_timesteps": run_steps, "eval_freq": eval_freq,
-                        "eval_episodes": eval_episodes, "dataset": source, "dataset_episodes": dataset_episodes,
-                        "conf": str(conf), "params": list(params or [])}
+            flags = dataclasses.replace(base, seed=int(seed), save_freq=period,
+                                        dataset_fraction=None if float(fraction) == 1.0 else float(fraction))
             name = f"{algo}-{env}-f{float(fraction):g}-s{seed}"
-            specs.append({"algo": algo, "env": env, "fraction": float(fraction), "seed": int(seed), "argv": argv,
-                          "log": str(log_folder / LOGS_DIR / f"{name}.log"), "threads": threads, "device": device,
-                          "settings": settings})
+            specs.append({"algo": algo, "env": env, "fraction": float(fraction), "seed": int(seed),
+                          "flags": flags.as_dict(), "log": str(log_folder / LOGS_DIR / f"{name}.log"),
+                          "threads": threads, "device": device, "settings": settings})
     return specs, builtins
 
 
