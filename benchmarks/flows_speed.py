@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-from sb3_nfhiql.common.flows import ConditionalRealNVP
-from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
+from sb3_nfhiql.common.nn.flows import ConditionalRealNVP
+from sb3_nfhiql.common.nn.heads import ConditionalHead, DiagGaussianHead
 
 
 def cpu_model() -> str:

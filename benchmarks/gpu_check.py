@@ -28,8 +28,8 @@ import torch as th
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from sb3_nfhiql import NFHIQL  # noqa: E402
-from sb3_nfhiql.common.buffers import HierarchicalBatch  # noqa: E402
-from sb3_nfhiql.common.precision import bf16_unsupported, training_autocast  # noqa: E402
+from sb3_nfhiql.common.data.buffers import HierarchicalBatch  # noqa: E402
+from sb3_nfhiql.common.nn.precision import bf16_unsupported, training_autocast  # noqa: E402
 from sb3_nfhiql.common.utils import float32_matmul_precision  # noqa: E402
 
 from speed import SIZES, build_model, timed  # noqa: E402

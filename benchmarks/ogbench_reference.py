@@ -229,7 +229,7 @@ def our_models(algos: list[str], precisions: list[str]) -> tuple[dict[tuple[str,
     """The models to time, and a note for each precision this CPU cannot run."""
     import torch as th
 
-    from sb3_nfhiql.common.precision import bf16_unsupported
+    from sb3_nfhiql.common.nn.precision import bf16_unsupported
 
     notes = []
     if "bf16" in precisions and (reason := bf16_unsupported(th.device("cpu"))) is not None:

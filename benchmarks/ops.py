@@ -28,8 +28,8 @@ import numpy as np
 import torch as th
 from torch.nn import functional as F
 
-from sb3_nfhiql.common import allocator
-from sb3_nfhiql.common.networks import EnsembleMLP, mlp
+from sb3_nfhiql.common.algorithm import allocator
+from sb3_nfhiql.common.nn.networks import EnsembleMLP, mlp
 
 
 def median_ms(fn: Callable[[], Any], iters: int = 20, warmup: int = 3) -> float:

@@ -32,7 +32,7 @@ import torch as th
 from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_nfhiql.algos import get_algo
-from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.common.utils import MATMUL_PRECISIONS, float32_matmul_precision
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 

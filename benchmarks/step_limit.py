@@ -36,7 +36,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from sb3_nfhiql.algos import get_algo  # noqa: E402
-from sb3_nfhiql.common.precision import PRECISIONS, bf16_unsupported  # noqa: E402
+from sb3_nfhiql.common.nn.precision import PRECISIONS, bf16_unsupported  # noqa: E402
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams  # noqa: E402
 
 from speed import print_table, synthetic_dataset, timed  # noqa: E402

@@ -16,10 +16,10 @@ else:
 
 if _TORCH:
     from sb3_nfhiql.algos import ALGO_PATHS
-    from sb3_nfhiql.common import sources
-    from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
-    from sb3_nfhiql.common.flows import ConditionalRealNVP
-    from sb3_nfhiql.common.heads import DiagGaussianHead
+    from sb3_nfhiql.common.data import sources
+    from sb3_nfhiql.common.data.dataset import DatasetError, GoalDataset
+    from sb3_nfhiql.common.nn.flows import ConditionalRealNVP
+    from sb3_nfhiql.common.nn.heads import DiagGaussianHead
     from sb3_nfhiql.datasets import load_dataset
 
     # The composition root: common/ resolves env ids and dataset names through what is installed here, so that it

@@ -43,7 +43,7 @@ def algo_name_of_zip(path: pathlib.Path) -> str | None:
     """The registry name (``nfhiql``, ...) of the algorithm whose manifest a zip holds; None when it has none."""
     import zipfile
 
-    from sb3_nfhiql.common import save_util
+    from sb3_nfhiql.common.checkpoints import save_util
 
     try:
         with zipfile.ZipFile(path) as zf:

@@ -13,7 +13,7 @@ deterministic action (``u = 0`` through each flow, the mean of a Gaussian head) 
 
 This module is the public face of two others: each policy writes its own spec
 (``GoalConditionedPolicy.numpy_spec``, assembled from every layer's ``export``), and
-:mod:`sb3_nfhiql.common.runtime` runs it. Importing it imports no torch.
+:mod:`sb3_nfhiql.common.export.runtime` runs it. Importing it imports no torch.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_nfhiql.common.runtime import (
+from sb3_nfhiql.common.export.runtime import (
     FORMAT_VERSION,
     READABLE_VERSIONS,
     NumpyPolicy,

@@ -15,7 +15,7 @@ import pathlib
 import sys
 from typing import Any
 
-from sb3_nfhiql.common.save_util import ALLOWED_CLASSES
+from sb3_nfhiql.common.checkpoints.save_util import ALLOWED_CLASSES
 
 # Keys a YAML entry may hold besides the algorithm's constructor arguments.
 RESERVED_KEYS = (

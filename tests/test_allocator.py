@@ -8,7 +8,7 @@ import pytest
 import torch as th
 
 from sb3_nfhiql import NFHIQL
-from sb3_nfhiql.common import allocator
+from sb3_nfhiql.common.algorithm import allocator
 
 resource = pytest.importorskip("resource")  # POSIX only
 

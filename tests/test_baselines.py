@@ -172,7 +172,7 @@ def test_bad_arguments_are_named(cls, kwargs, field, small_point_dataset) -> Non
 
 def test_named_flat_losses_against_hand_computation() -> None:
     """GCIQL's value and critic losses and GCBC's likelihood, by hand on 3 rows; a (B, 1) input is refused."""
-    from sb3_nfhiql.common.losses import bc_loss, iql_value_loss, td_critic_loss
+    from sb3_nfhiql.common.algorithm.losses import bc_loss, iql_value_loss, td_critic_loss
 
     v, target_q = th.tensor([0.0, -1.0, -2.0]), th.tensor([-1.0, -1.0, 0.0])
     # diffs -1, 0, +2 with expectile 0.9: weights 0.1, 0.9, 0.9

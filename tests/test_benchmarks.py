@@ -217,7 +217,7 @@ def test_study_carried_between_machines(tmp_path) -> None:
 def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
     """benchmarks/step_limit.py on the HIQL @cpu entry: its FLOPs per step (fixed by the entry's sizes), the limit
     from the measured GEMM rate, and ratios that follow from both; bf16 refused by the parser where unsupported."""
-    from sb3_nfhiql.common import precision
+    from sb3_nfhiql.common.nn import precision
 
     import step_limit
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-import sb3_nfhiql.common.budget as budget
+import sb3_nfhiql.common.algorithm.budget as budget
 from sb3_nfhiql.algos import get_algo
-from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget, gemm_gflops
+from sb3_nfhiql.common.algorithm.budget import StopTrainingOnTimeBudget, gemm_gflops
 
 from conftest import small_algo_model
 

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_nfhiql.common.buffers import (
+from sb3_nfhiql.common.data.buffers import (
     FlatBatch,
     GoalRelabelSampler,
     GoalSampling,
     HierarchicalGoalSampling,
     HierarchicalRelabelSampler,
 )
-from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.data.dataset import GoalDataset
 
 
 def tiny_dataset(lengths: tuple[int, ...] = (3, 5, 2, 40)) -> GoalDataset:

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
-from sb3_nfhiql.common.episodes import training_warnings
+from sb3_nfhiql.common.data.dataset import DatasetError, GoalDataset
+from sb3_nfhiql.common.data.episodes import training_warnings
 from sb3_nfhiql.datasets import load_dataset, loading
 from sb3_nfhiql.formats import save_npz
 

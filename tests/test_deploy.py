@@ -102,7 +102,7 @@ def test_numpy_predict_follows_loaded_and_edited_weights(small_point_dataset, tm
     np.testing.assert_allclose(halved, expected, atol=2e-5, rtol=1e-4)
     # An in-place edit with no change of mode (a hand-written optimiser loop): views follow it, and the LU
     # inverses, computed from the factors, are redone because the factors' versions moved.
-    from sb3_nfhiql.common.flows import LULinear
+    from sb3_nfhiql.common.nn.flows import LULinear
 
     with th.no_grad():
         for m in model.policy.modules():
@@ -118,7 +118,7 @@ def test_reads_format_1_files(small_point_dataset, tmp_path) -> None:
     """0.2.0 wrote LU mixing as ``M`` and ``P^-1`` apart; such files still give the same actions."""
     import json
 
-    from sb3_nfhiql.common.flows import LULinear
+    from sb3_nfhiql.common.nn.flows import LULinear
 
     model = perturbed(NFHIQL(dataset=small_point_dataset, seed=0, policy_kwargs=CASES["flow-lu-encoder-squash"][1]))
     path = export_numpy(model, tmp_path / "v2.npz")

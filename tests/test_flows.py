@@ -10,8 +10,8 @@ import torch
 from scipy import stats
 from torch import nn
 
-from sb3_nfhiql.common.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
-from sb3_nfhiql.common.heads import DiagGaussianHead
+from sb3_nfhiql.common.nn.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
+from sb3_nfhiql.common.nn.heads import DiagGaussianHead
 
 torch.set_num_threads(1)
 PERMUTATIONS = ["reverse", "random", "lu"]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from sb3_nfhiql import formats
-from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset
+from sb3_nfhiql.common.data.dataset import READER_KWARGS, DatasetError, GoalDataset
 from sb3_nfhiql.datasets import load_dataset
 from sb3_nfhiql.formats import d4rl, find_format, minari, npz, read_path, save_npz
 from sb3_nfhiql.formats.conversion import build
@@ -233,11 +233,11 @@ def test_a_format_appended_to_the_registry_is_found_by_load_dataset(dataset, tmp
 
 
 def test_formats_import_only_common():
-    """``sb3_nfhiql.formats`` (and the conversion in ``common/dataset.py``) import nothing above ``common``."""
+    """``sb3_nfhiql.formats`` (and the conversion in ``common/data/dataset.py``) import nothing above ``common``."""
     package = Path(formats.__file__).parent
-    files = [*sorted(package.glob("*.py")), package.parent / "common" / "dataset.py"]
+    files = [*sorted(package.glob("*.py")), package.parent / "common" / "data" / "dataset.py"]
     for file in files:
-        in_common = file.parent.name == "common"
+        in_common = "common" in file.parts
         allowed = ("sb3_nfhiql.common",) if in_common else ("sb3_nfhiql.common", "sb3_nfhiql.formats")
         for node in ast.walk(ast.parse(file.read_text())):
             if isinstance(node, ast.ImportFrom):

@@ -12,7 +12,7 @@ import torch as th
 from scipy.stats import spearmanr
 
 from sb3_nfhiql import GCIVL, DiagGaussianHead
-from sb3_nfhiql.common.buffers import FlatBatch
+from sb3_nfhiql.common.data.buffers import FlatBatch
 from sb3_nfhiql.gcivl.gcivl import GCIVLInputs, actor_advantage, actor_loss, scaled_inputs, value_loss
 
 from conftest import point_dataset

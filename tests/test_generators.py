@@ -70,7 +70,7 @@ def test_loadable_by_ogbench(small_pointmaze):
 
 
 def test_goal_dataset_accepts_generated_data(small_pointmaze):
-    from sb3_nfhiql.common.dataset import GoalDataset
+    from sb3_nfhiql.common.data.dataset import GoalDataset
 
     data = np.load(small_pointmaze)
     ds = GoalDataset(data["observations"], data["actions"], data["observations"], data["terminals"])

@@ -16,8 +16,8 @@ import pytest
 from test_safe_load import rewrite
 
 from sb3_nfhiql import NFHIQL
-from sb3_nfhiql.common.checkpoint_checks import BOOKKEEPING, constructor_arguments
-from sb3_nfhiql.common.save_util import MANIFEST_NAME
+from sb3_nfhiql.common.checkpoints.checks import BOOKKEEPING, constructor_arguments
+from sb3_nfhiql.common.checkpoints.save_util import MANIFEST_NAME
 from sb3_nfhiql.common.utils import NonFiniteError
 
 from conftest import point_dataset, small_model

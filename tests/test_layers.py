@@ -29,6 +29,17 @@ LAYERS = {
     "__init__": 5, "__main__": 5,
 }
 
+# Inside common/ (docs/DESIGN.md, "Layers"): what each part may import of the others.
+COMMON_LAYERS = {
+    "__init__": 0, "utils": 0, "archives": 0,
+    "export": 1,  # the torch-free runtime: nothing of torch below it
+    "data": 2,
+    "nn": 3,
+    "policies": 4,
+    "checkpoints": 5,
+    "algorithm": 6,
+}
+
 
 def _parents() -> dict[str, set[str]]:
     """An algorithm package may import the packages of the registered algorithms its class subclasses (SB3's
@@ -52,6 +63,11 @@ def _imports(path: pathlib.Path) -> list[tuple[int, str]]:
             found += [(node.lineno, a.name) for a in node.names if a.name.startswith("sb3_nfhiql")]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("sb3_nfhiql"):
             found.append((node.lineno, node.module))
+            # `from sb3_nfhiql.common import save_util` imports the module save_util, not the package alone
+            for a in node.names:
+                inner = ROOT.joinpath(*f"{node.module}.{a.name}".split("."))
+                if inner.with_suffix(".py").exists() or inner.is_dir():
+                    found.append((node.lineno, f"{node.module}.{a.name}"))
     return found
 
 
@@ -59,9 +75,16 @@ def _modules() -> list[pathlib.Path]:
     return sorted(PACKAGE.rglob("*.py"))
 
 
+def _common_part(module: str) -> str:
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 else "__init__"
+
+
 def test_every_module_has_a_layer() -> None:
     components = {p.relative_to(PACKAGE).parts[0].removesuffix(".py") for p in _modules()}
     assert components <= set(LAYERS), f"add {sorted(components - set(LAYERS))} to LAYERS and to docs/DESIGN.md"
+    parts = {p.relative_to(PACKAGE / "common").parts[0].removesuffix(".py") for p in (PACKAGE / "common").rglob("*.py")}
+    assert parts <= set(COMMON_LAYERS), f"add {sorted(parts - set(COMMON_LAYERS))} to COMMON_LAYERS and DESIGN"
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
@@ -71,8 +94,30 @@ def test_imports_point_down(path: pathlib.Path) -> None:
     for line, module in _imports(path):
         target = _component(module)
         assert LAYERS[target] <= LAYERS[own], f"{rel}:{line} imports {module} (layer {LAYERS[target]} > {LAYERS[own]})"
+        if own == target == "common":
+            mine, theirs = rel.parts[1].removesuffix(".py"), _common_part(module)
+            assert COMMON_LAYERS[theirs] <= COMMON_LAYERS[mine], (
+                f"{rel}:{line} imports {module} (common layer {COMMON_LAYERS[theirs]} > {COMMON_LAYERS[mine]})")
         if own in ALGORITHMS and target in ALGORITHMS and target != own:
             assert target in PARENTS[own], f"{rel}:{line}: algorithm {own} imports sibling {module}"
+
+
+def test_names_before_the_common_split_import_as_the_modules_they_became() -> None:
+    """Older code and a 0.3.0 pickle name modules as ``sb3_nfhiql.common.dataset`` (text pickle: its names are
+    lines, so one can be rewritten as an older version wrote it)."""
+    import importlib
+    import pickle
+
+    from sb3_nfhiql.common import MOVED
+    from sb3_nfhiql.common.data.buffers import GoalSampling
+
+    for old, new in MOVED.items():
+        module = importlib.import_module(old)
+        assert module is importlib.import_module(new) and module.__spec__.name == new, old
+    pickled = pickle.dumps(GoalSampling(discount=0.5), protocol=0).replace(b"common.data.buffers", b"common.buffers")
+    assert b"common.buffers" in pickled and pickle.loads(pickled) == GoalSampling(discount=0.5)
+    assert set(MOVED.values()) == {m for m in _module_graph() if m.startswith("sb3_nfhiql.common.")
+                                   and m.count(".") == 3}
 
 
 def test_subclassed_algorithms_are_found() -> None:
@@ -82,7 +127,7 @@ def test_subclassed_algorithms_are_found() -> None:
 
 def test_names_are_resolved_through_installed_sources() -> None:
     """common/ takes env ids and dataset names through what the package root installed."""
-    from sb3_nfhiql.common import sources
+    from sb3_nfhiql.common.data import sources
     from sb3_nfhiql.datasets import load_dataset
 
     assert sources._resolver("dataset_loader") is load_dataset

@@ -8,8 +8,8 @@ import pytest
 import torch as th
 from torch import nn
 
-from sb3_nfhiql.common.heads import DiagGaussianHead
-from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, OutputLinear, mlp, polyak_update, reference_init_
+from sb3_nfhiql.common.nn.heads import DiagGaussianHead
+from sb3_nfhiql.common.nn.networks import EnsembleMLP, GoalRep, OutputLinear, mlp, polyak_update, reference_init_
 
 
 def test_mlp_puts_layer_norm_after_the_activation() -> None:

@@ -9,7 +9,7 @@ import pytest
 import torch as th
 
 from sb3_nfhiql import NFGCBC, ConditionalRealNVP, DiagGaussianHead, GoalDataset
-from sb3_nfhiql.common.flows import AffineCoupling, LULinear
+from sb3_nfhiql.common.nn.flows import AffineCoupling, LULinear
 from sb3_nfhiql.nfgcbc import NFGCBC_ACTOR_KWARGS
 
 

@@ -8,8 +8,8 @@ import torch as th
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from sb3_nfhiql import GCBC, GCIQL, HIQL, NFHIQL
-from sb3_nfhiql.common import precision as precision_module
-from sb3_nfhiql.common.precision import bf16_unsupported, training_autocast
+from sb3_nfhiql.common.nn import precision as precision_module
+from sb3_nfhiql.common.nn.precision import bf16_unsupported, training_autocast
 
 from conftest import small_model
 

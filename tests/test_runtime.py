@@ -16,10 +16,10 @@ import torch as th
 from torch import nn
 
 from sb3_nfhiql import GCBC, NFHIQL
-from sb3_nfhiql.common.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
-from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
-from sb3_nfhiql.common.networks import EnsembleMLP, export_mlp, mlp
-from sb3_nfhiql.common.runtime import NumpyPolicy, SpecRunner, _normal_cdf
+from sb3_nfhiql.common.export.runtime import NumpyPolicy, SpecRunner, _normal_cdf
+from sb3_nfhiql.common.nn.flows import AffineCoupling, ConditionalRealNVP, LULinear, Permutation, TanhSquash
+from sb3_nfhiql.common.nn.heads import ConditionalHead, DiagGaussianHead
+from sb3_nfhiql.common.nn.networks import EnsembleMLP, export_mlp, mlp
 from sb3_nfhiql.deploy import FORMAT_VERSION, export_numpy
 from sb3_nfhiql.gcbc.policies import GCBCPolicy
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
@@ -218,9 +218,10 @@ def test_runtime_imports_without_torch() -> None:
         for name in ("torch", "scipy", "scipy.special", "gymnasium", "stable_baselines3"):
             sys.modules[name] = None
         import numpy as np
-        import sb3_nfhiql.common.runtime as runtime
+        import sb3_nfhiql.common.export.runtime as runtime
         from sb3_nfhiql.deploy import NumpyPolicy
-        assert NumpyPolicy is runtime.NumpyPolicy
+        import sb3_nfhiql.common.runtime as before_0_9  # the module's name until 0.9.0: the same module
+        assert NumpyPolicy is runtime.NumpyPolicy and before_0_9 is runtime
         assert not [m for m, v in sys.modules.items() if m.split(".")[0] == "torch" and v is not None]
         x = np.linspace(-6, 6, 101, dtype=np.float32)
         print(repr(runtime._normal_cdf(x).tolist()))  # the Abramowitz-Stegun fallback: no SciPy here
@@ -237,7 +238,7 @@ def test_export_and_runtime_modules_import_nothing_above_common() -> None:
     import pathlib
 
     common = pathlib.Path(ROOT) / "sb3_nfhiql" / "common"
-    for name in ("runtime", "hierarchy", "networks", "heads", "flows", "policies"):
+    for name in ("export/runtime", "export/hierarchy", "nn/networks", "nn/heads", "nn/flows", "policies"):
         path = common / f"{name}.py"
         for node in ast.walk(ast.parse(path.read_text())):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else (

@@ -14,7 +14,7 @@ import pytest
 import torch as th
 
 from sb3_nfhiql import HIQL, NFHIQL, DatasetError, load_dataset
-from sb3_nfhiql.common.save_util import MANIFEST_NAME, ManifestError, decode, encode
+from sb3_nfhiql.common.checkpoints.save_util import MANIFEST_NAME, ManifestError, decode, encode
 from sb3_nfhiql.common.utils import CheckpointError
 from sb3_nfhiql.deploy import NumpyPolicy
 from sb3_nfhiql.hyperparams import HyperparamsError, eval_policy_kwargs, read_hyperparams
@@ -276,7 +276,7 @@ def test_archive_limits(saved, tmp_path, monkeypatch) -> None:
 
 
 def test_npz_member_of_another_compression_is_refused(tmp_path) -> None:
-    from sb3_nfhiql.common.dataset import DatasetError
+    from sb3_nfhiql.common.data.dataset import DatasetError
     from sb3_nfhiql.formats import save_npz
 
     plain, forged = tmp_path / "plain.npz", tmp_path / "bzip2.npz"

@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from sb3_nfhiql import GCBC, NFHIQL, DatasetError, load_dataset
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.episodes import DatasetWarning
-from sb3_nfhiql.common.save_util import MANIFEST_NAME
+from sb3_nfhiql.common.checkpoints.save_util import MANIFEST_NAME
+from sb3_nfhiql.common.data.dataset import GoalDataset
+from sb3_nfhiql.common.data.episodes import DatasetWarning
 from sb3_nfhiql.common.utils import CheckpointError
 from sb3_nfhiql.deploy import NumpyPolicy, export_numpy
 

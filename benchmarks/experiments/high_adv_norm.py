@@ -18,7 +18,7 @@ import torch as th
 from stable_baselines3.common.callbacks import CheckpointCallback
 
 from sb3_nfhiql import NFHIQL
-from sb3_nfhiql.common.losses import MAX_AWR_WEIGHT, awr_info, awr_loss, awr_weights, prefixed
+from sb3_nfhiql.common.algorithm.losses import MAX_AWR_WEIGHT, awr_info, awr_loss, awr_weights, prefixed
 from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.evaluation import evaluate_goal_reaching
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval

@@ -24,7 +24,7 @@ import torch as th
 from stable_baselines3.common.callbacks import CheckpointCallback
 
 from sb3_nfhiql.algos import get_algo
-from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget, gemm_gflops
+from sb3_nfhiql.common.algorithm.budget import StopTrainingOnTimeBudget, gemm_gflops
 from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
 

@@ -20,8 +20,8 @@ import torch as th
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_nfhiql.algos import get_algo
-from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget
-from sb3_nfhiql.common.precision import training_autocast
+from sb3_nfhiql.common.algorithm.budget import StopTrainingOnTimeBudget
+from sb3_nfhiql.common.nn.precision import training_autocast
 from sb3_nfhiql.datasets import builtin_dataset_path, load_dataset
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams, safe_literal_eval
 from sb3_nfhiql.nfhiql.losses import value_loss

@@ -13,12 +13,12 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import ConstantSchedule
 
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.flows import ConditionalRealNVP
-from sb3_nfhiql.common.heads import ConditionalHead, DiagGaussianHead
-from sb3_nfhiql.common.hierarchy import as_goal_batch, episode_starts
-from sb3_nfhiql.common.networks import as_array, describes
-from sb3_nfhiql.common.runtime import FORMAT_VERSION, NumpyPolicy
+from sb3_nfhiql.common.data.dataset import GoalDataset
+from sb3_nfhiql.common.export.hierarchy import as_goal_batch, episode_starts
+from sb3_nfhiql.common.export.runtime import FORMAT_VERSION, NumpyPolicy
+from sb3_nfhiql.common.nn.flows import ConditionalRealNVP
+from sb3_nfhiql.common.nn.heads import ConditionalHead, DiagGaussianHead
+from sb3_nfhiql.common.nn.networks import as_array, describes
 
 #: What a NumPy spec holds: the JSON-able spec and its named arrays.
 NumpySpec = tuple[dict[str, Any], dict[str, np.ndarray]]
@@ -75,7 +75,7 @@ class GoalConditionedPolicy(BasePolicy):
     :param optimizer_kwargs: its arguments
     """
 
-    #: ``predict(..., deterministic=True)`` on the CPU runs the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`)
+    #: ``predict(..., deterministic=True)`` on the CPU runs the NumPy runtime (:mod:`sb3_nfhiql.common.export.runtime`)
     #: on views of the weights: for one observation, per-operator overhead is most of PyTorch's time
     #: (benchmarks/studies/speed/history.md). Set False on an instance to predict with PyTorch.
     numpy_predict: bool = True
@@ -168,7 +168,7 @@ class GoalConditionedPolicy(BasePolicy):
     # ---- the NumPy spec: the deterministic policy as data, for the NumPy runtime ----------------------------
     def numpy_spec(self, copy: bool = True, *, missing: list[str] | None = None) -> NumpySpec | None:
         """The deterministic policy as a JSON-able spec and its arrays (the format of
-        :mod:`sb3_nfhiql.common.runtime`), or None where a part has no NumPy pass (PyTorch then predicts).
+        :mod:`sb3_nfhiql.common.export.runtime`), or None where a part has no NumPy pass (PyTorch then predicts).
 
         This class exports what every policy shares (input scaling, action bounds, dims) and the actors through
         :meth:`_numpy_actors`; a subclass may override either to export its own.

@@ -82,7 +82,7 @@ def check_algorithm_arguments(
     seed: Any,
 ) -> None:
     """The checks of the arguments every offline algorithm takes. A loaded zip's values go through the same ones
-    (:mod:`sb3_nfhiql.common.checkpoint_checks`), so each needs its type checked, not only its range."""
+    (:mod:`sb3_nfhiql.common.checkpoints.checks`), so each needs its type checked, not only its range."""
     checks = (
         # 0 is what rl-zoo3's enjoy loads a model with (nothing is trained)
         ("learning_rate", learning_rate, callable(learning_rate) or (

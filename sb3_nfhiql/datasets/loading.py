@@ -18,7 +18,14 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sb3_nfhiql.common.dataset import READER_KWARGS, SPLITS, GoalDataset, PathLike, check_fraction, check_num_episodes
+from sb3_nfhiql.common.data.dataset import (
+    READER_KWARGS,
+    SPLITS,
+    GoalDataset,
+    PathLike,
+    check_fraction,
+    check_num_episodes,
+)
 from sb3_nfhiql.datasets.cache import BUILTIN_DATASETS, builtin_dataset_path
 from sb3_nfhiql.formats import check_kwargs, read_path
 from sb3_nfhiql.formats import minari as minari_format

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
-from sb3_nfhiql.common.dataset import DatasetError, GoalDataset
+from sb3_nfhiql.common.data.dataset import DatasetError, GoalDataset
 from sb3_nfhiql.formats import d4rl, minari, npz
 from sb3_nfhiql.formats.npz import save_npz
 

@@ -1,7 +1,7 @@
 """The conversion every format reader (``sb3_nfhiql.formats``) shares: raw arrays or episodes in, a validated
-:class:`~sb3_nfhiql.common.dataset.GoalDataset` out. Observations and actions are cast to float32 (float64 and
+:class:`~sb3_nfhiql.common.data.dataset.GoalDataset` out. Observations and actions are cast to float32 (float64 and
 integer arrays are accepted), terminals to bool; actions must lie in [-1, 1] (see :func:`build`). Every malformed
-input raises :class:`~sb3_nfhiql.common.dataset.DatasetError` (a ``ValueError``) naming the file, the field, what
+input raises :class:`~sb3_nfhiql.common.data.dataset.DatasetError` (a ``ValueError``) naming the file, the field, what
 was expected and what was found, so that bad data fails before any training starts.
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_nfhiql.common.dataset import DatasetError, GoalDataset, GoalIndices
+from sb3_nfhiql.common.data.dataset import DatasetError, GoalDataset, GoalIndices
 
 #: Max ``|difference|`` between an episode's last observation and the next one's first for them to be joined.
 CONTIGUITY_ATOL = 1e-6

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices
+from sb3_nfhiql.common.data.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices
 from sb3_nfhiql.formats.conversion import as_bool_flags, build, require_keys, split_file
 from sb3_nfhiql.formats.hdf5_arrays import read_array
 

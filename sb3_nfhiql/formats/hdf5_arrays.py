@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from sb3_nfhiql.common.archives import MAX_ARCHIVE_BYTES_ENV, MAX_DEFLATE_RATIO, max_archive_bytes
-from sb3_nfhiql.common.dataset import DatasetError
+from sb3_nfhiql.common.data.dataset import DatasetError
 
 
 def read_array(parent: Any, key: str, where: str) -> np.ndarray:

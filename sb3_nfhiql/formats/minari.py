@@ -28,7 +28,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices
+from sb3_nfhiql.common.data.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices
 from sb3_nfhiql.formats.conversion import episodes_to_dataset, require_keys
 from sb3_nfhiql.formats.hdf5_arrays import check_file, read_array
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_nfhiql.common.archives import check_zip_members
-from sb3_nfhiql.common.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices, PathLike
+from sb3_nfhiql.common.data.dataset import READER_KWARGS, DatasetError, GoalDataset, GoalIndices, PathLike
 from sb3_nfhiql.formats.conversion import build, require_keys, split_file
 
 NAME = "OGBench .npz"

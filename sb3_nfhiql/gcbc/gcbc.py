@@ -9,10 +9,10 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import bc_loss, prefixed
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.algorithm.losses import bc_loss, prefixed
+from sb3_nfhiql.common.algorithm.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.data.buffers import FlatBatch, GoalSampling
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.gcbc.policies import GCBCPolicy
 
 SelfGCBC = TypeVar("SelfGCBC", bound="GCBC")
@@ -43,7 +43,7 @@ class GCBC(OfflineGoalAlgorithm):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
-        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
+        :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCBCPolicy}

@@ -9,9 +9,7 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import (
+from sb3_nfhiql.common.algorithm.losses import (
     MAX_AWR_WEIGHT,
     awr_loss,
     awr_weights,
@@ -21,7 +19,9 @@ from sb3_nfhiql.common.losses import (
     td_critic_loss,
     weight_stats,
 )
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.algorithm.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.data.buffers import FlatBatch, GoalSampling
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.gciql.policies import GCIQLPolicy
 
@@ -96,7 +96,7 @@ class GCIQL(OfflineGoalAlgorithm):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
-        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
+        :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCIQLPolicy}

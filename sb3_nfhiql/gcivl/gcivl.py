@@ -10,9 +10,7 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import FlatBatch, GoalSampling
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import (
+from sb3_nfhiql.common.algorithm.losses import (
     MAX_AWR_WEIGHT,
     Info,
     awr_info,
@@ -22,7 +20,9 @@ from sb3_nfhiql.common.losses import (
     ivl_value_loss,
     prefixed,
 )
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.algorithm.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.data.buffers import FlatBatch, GoalSampling
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.gcivl.policies import GCIVLPolicy
 
@@ -52,7 +52,7 @@ def scaled_inputs(p: GCIVLPolicy, batch: FlatBatch) -> GCIVLInputs:
 def value_loss(
     p: GCIVLPolicy, x: GCIVLInputs, batch: FlatBatch, discount: float, expectile: float
 ) -> tuple[th.Tensor, Info]:
-    """HIQL's action-free IQL on both heads (:func:`~sb3_nfhiql.common.losses.ivl_value_loss`), on ``[s; g]``:
+    """HIQL's action-free IQL on both heads (:func:`~sb3_nfhiql.common.algorithm.losses.ivl_value_loss`), on ``[s; g]``:
 
     ``q = r + gamma * m * min_i V_target_i(s', g)``, ``A = q - mean_i V_target_i(s, g)``,
     ``L_V = sum_i mean(|tau - 1(A < 0)| * (r + gamma * m * V_target_i(s', g) - V_i(s, g))^2)``.
@@ -143,7 +143,7 @@ class GCIVL(OfflineGoalAlgorithm):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
-        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
+        :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCIVLPolicy}

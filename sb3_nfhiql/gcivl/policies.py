@@ -8,7 +8,7 @@ from typing import Any
 
 import torch as th
 
-from sb3_nfhiql.common.networks import EnsembleMLP
+from sb3_nfhiql.common.nn.networks import EnsembleMLP
 from sb3_nfhiql.common.policies import FlatGoalPolicy
 
 

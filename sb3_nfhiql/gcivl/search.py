@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any
 
-from sb3_nfhiql.common.search import REFERENCE, Ranges, value_learning
+from sb3_nfhiql.common.algorithm.search import REFERENCE, Ranges, value_learning
 
 if TYPE_CHECKING:
     import optuna
@@ -19,7 +19,7 @@ def sample(trial: optuna.Trial, ranges: Ranges = REFERENCE) -> dict[str, Any]:
     """GCIQL's space with the AWR temperature over :data:`GCIVL_TEMPERATURE`.
 
     :param trial: the Optuna trial
-    :param ranges: the space's ranges (:data:`sb3_nfhiql.common.search.SPACES`)
+    :param ranges: the space's ranges (:data:`sb3_nfhiql.common.algorithm.search.SPACES`)
     :return: constructor keyword arguments
     """
     return value_learning(trial, dataclasses.replace(ranges, temperature=GCIVL_TEMPERATURE))

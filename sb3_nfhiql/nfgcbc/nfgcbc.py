@@ -10,7 +10,7 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.gcbc.gcbc import GCBC
 from sb3_nfhiql.nfgcbc.policies import NFGCBCPolicy
 
@@ -45,7 +45,7 @@ class NFGCBC(GCBC):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
-        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
+        :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFGCBCPolicy}

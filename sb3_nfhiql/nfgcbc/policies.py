@@ -34,7 +34,7 @@ class NFGCBCPolicy(FlatGoalPolicy):
     :param observation_space: Dict with ``observation`` and ``desired_goal`` (and optionally ``achieved_goal``)
     :param action_space: Box action space
     :param lr_schedule: learning-rate schedule of the single optimiser
-    :param actor_kwargs: :class:`~sb3_nfhiql.common.flows.ConditionalRealNVP` arguments laid over
+    :param actor_kwargs: :class:`~sb3_nfhiql.common.nn.flows.ConditionalRealNVP` arguments laid over
         :data:`NFGCBC_ACTOR_KWARGS` (``context_encoder=()`` and ``context_features=None`` drop the encoder)
     :param temperature: temperature of stochastic (``deterministic=False``) prediction
     :param normalize_observations: standardise observations and goals with the dataset's statistics

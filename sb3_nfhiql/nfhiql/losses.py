@@ -11,8 +11,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import torch as th
 
-from sb3_nfhiql.common.buffers import HierarchicalBatch
-from sb3_nfhiql.common.losses import (
+from sb3_nfhiql.common.algorithm.losses import (
     MAX_AWR_WEIGHT,
     Info,
     awr_info,
@@ -21,6 +20,7 @@ from sb3_nfhiql.common.losses import (
     ivl_value_info,
     ivl_value_loss,
 )
+from sb3_nfhiql.common.data.buffers import HierarchicalBatch
 
 if TYPE_CHECKING:
     from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy

@@ -9,15 +9,15 @@ import torch as th
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
-from sb3_nfhiql.common.buffers import (
+from sb3_nfhiql.common.algorithm.losses import Info, prefixed
+from sb3_nfhiql.common.algorithm.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.data.buffers import (
     GoalRelabelSampler,
     HierarchicalBatch,
     HierarchicalGoalSampling,
     HierarchicalRelabelSampler,
 )
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.losses import Info, prefixed
-from sb3_nfhiql.common.offline_algorithm import OfflineGoalAlgorithm
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.common.utils import check_non_negative, check_open_unit
 from sb3_nfhiql.nfhiql.losses import high_actor_loss, hiql_passes, low_actor_loss, value_loss
 from sb3_nfhiql.nfhiql.policies import NFHIQLPolicy
@@ -67,7 +67,7 @@ class NFHIQL(OfflineGoalAlgorithm):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
-        :class:`~sb3_nfhiql.common.offline_algorithm.OfflineGoalAlgorithm`)
+        :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFHIQLPolicy}

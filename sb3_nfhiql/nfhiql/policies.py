@@ -11,10 +11,10 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import Schedule
 
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.heads import ConditionalHead
-from sb3_nfhiql.common.hierarchy import PolicyState, hierarchical_step, initial_state
-from sb3_nfhiql.common.networks import EnsembleMLP, GoalRep, as_array, describes, length_normalize
+from sb3_nfhiql.common.data.dataset import GoalDataset
+from sb3_nfhiql.common.export.hierarchy import PolicyState, hierarchical_step, initial_state
+from sb3_nfhiql.common.nn.heads import ConditionalHead
+from sb3_nfhiql.common.nn.networks import EnsembleMLP, GoalRep, as_array, describes, length_normalize
 from sb3_nfhiql.common.policies import ACTOR_HEADS, GoalConditionedPolicy, make_head, mean_std
 
 SUBGOAL_SPACES = ("rep", "state")
@@ -190,7 +190,7 @@ class NFHIQLPolicy(GoalConditionedPolicy):
         :param episode_start: ``[n_envs]`` bools, one per env
         :param deterministic: the heads' deterministic strategy, else a sample at the policy's temperature
         :return: actions and the next state (pass it back, as with RecurrentPPO); bad inputs raise ``ValueError``
-            or ``TypeError`` naming the key or the part of the state (``sb3_nfhiql.common.hierarchy``)
+            or ``TypeError`` naming the key or the part of the state (``sb3_nfhiql.common.export.hierarchy``)
         """
         if self.training:  # walking the module tree costs more than the actors themselves at batch 1
             self.set_training_mode(False)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from sb3_nfhiql.common.search import REFERENCE, Ranges, flow_head, hierarchy
+from sb3_nfhiql.common.algorithm.search import REFERENCE, Ranges, flow_head, hierarchy
 
 if TYPE_CHECKING:
     import optuna
@@ -15,7 +15,7 @@ def sample(trial: optuna.Trial, ranges: Ranges = REFERENCE) -> dict[str, Any]:
     target noise.
 
     :param trial: the Optuna trial
-    :param ranges: the space's ranges (:data:`sb3_nfhiql.common.search.SPACES`)
+    :param ranges: the space's ranges (:data:`sb3_nfhiql.common.algorithm.search.SPACES`)
     :return: constructor keyword arguments
     """
     kwargs = hierarchy(trial, ranges)

@@ -26,7 +26,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from sb3_nfhiql.common.budget import StopTrainingOnTimeBudget
+from sb3_nfhiql.common.algorithm.budget import StopTrainingOnTimeBudget
 from sb3_nfhiql.evaluation import GoalEvalCallback
 from sb3_nfhiql.tune.engines import is_journal_path, require
 from sb3_nfhiql.tune.spaces import SPACES, get_space, merge_hyperparams
@@ -131,10 +131,10 @@ def optimize(
     :param space: the search ranges, ``"reference"`` or ``"cpu"`` (:data:`sb3_nfhiql.tune.spaces.SPACES`; default
         ``"cpu"`` for the ``cpu`` preset, else ``"reference"``); a study keeps the space it was started with
     :param time_budget: minutes of training per trial, on this machine: each trial trains as many steps as fit
-        (evaluations not counted; :class:`~sb3_nfhiql.common.budget.StopTrainingOnTimeBudget`) and its objective
-        is the success of the model it has when the budget runs out. The study records the budget, the threads and
-        this machine's GEMM rate (``gemm_gflops``), and each trial its steps and training seconds: budgets are
-        comparable across machines only at the same threads per trial, scaled by the GEMM rate
+        (evaluations not counted; :class:`~sb3_nfhiql.common.algorithm.budget.StopTrainingOnTimeBudget`) and its
+        objective is the success of the model it has when the budget runs out. The study records the budget, the
+        threads and this machine's GEMM rate (``gemm_gflops``), and each trial its steps and training seconds:
+        budgets are comparable across machines only at the same threads per trial, scaled by the GEMM rate
     """
     from sb3_nfhiql.run_config import RunConfig, TrainFlags
 

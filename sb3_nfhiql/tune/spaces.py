@@ -1,5 +1,5 @@
 """Search spaces: each registered algorithm's ``sample(trial, ranges)`` (its package's ``search`` module), from an
-``optuna.Trial`` to constructor keyword arguments, with the ranges of :mod:`sb3_nfhiql.common.search`.
+``optuna.Trial`` to constructor keyword arguments, with the ranges of :mod:`sb3_nfhiql.common.algorithm.search`.
 
 A space returns only what it tunes; :func:`merge_hyperparams` lays that over the YAML entry's arguments (nested
 ``policy_kwargs`` dicts are merged key by key, so an entry's value network or flow options it does not tune stay
@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from sb3_nfhiql.common.search import CPU, REFERENCE, SPACES, Ranges, Space
+from sb3_nfhiql.common.algorithm.search import CPU, REFERENCE, SPACES, Ranges, Space
 
 if TYPE_CHECKING:  # optuna is optional: imported where a trial is made
     import optuna
@@ -69,7 +69,7 @@ def merge_hyperparams(base: Mapping[str, Any], sampled: Mapping[str, Any]) -> di
 
 
 def _class_names() -> dict[type, str]:
-    from sb3_nfhiql.common.save_util import ALLOWED_CLASSES
+    from sb3_nfhiql.common.checkpoints.save_util import ALLOWED_CLASSES
 
     # "th.optim.AdamW", "th.nn.ReLU": names that hyperparams.safe_literal_eval reads back.
     return {cls: "th." + path[len("torch."):] for path, cls in ALLOWED_CLASSES.items()}

@@ -12,7 +12,7 @@ import sys
 import warnings
 from typing import Any
 
-from sb3_nfhiql.common.budget import gemm_gflops
+from sb3_nfhiql.common.algorithm.budget import gemm_gflops
 from sb3_nfhiql.tune.engines import is_journal_path, journal_storage, require
 
 SAMPLERS = ("tpe", "random")

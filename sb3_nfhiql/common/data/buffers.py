@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 import torch as th
 
-from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.data.dataset import GoalDataset
 from sb3_nfhiql.common.utils import check_open_unit, is_integer, is_real
 
 #: no episode of a supported dataset is longer: a subgoal further ahead is a typo (or a hostile file)

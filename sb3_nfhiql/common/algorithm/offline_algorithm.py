@@ -23,12 +23,14 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_nfhiql.common import allocator, save_util, sources
-from sb3_nfhiql.common.buffers import GoalRelabelSampler, GoalSampling
-from sb3_nfhiql.common.dataset import GoalDataset
-from sb3_nfhiql.common.episodes import DatasetWarning, subsample_loaded, training_warnings
-from sb3_nfhiql.common.networks import polyak_update
-from sb3_nfhiql.common.precision import check_precision, training_autocast
+from sb3_nfhiql.common.algorithm import allocator
+from sb3_nfhiql.common.checkpoints import save_util
+from sb3_nfhiql.common.data import sources
+from sb3_nfhiql.common.data.buffers import GoalRelabelSampler, GoalSampling
+from sb3_nfhiql.common.data.dataset import GoalDataset
+from sb3_nfhiql.common.data.episodes import DatasetWarning, subsample_loaded, training_warnings
+from sb3_nfhiql.common.nn.networks import polyak_update
+from sb3_nfhiql.common.nn.precision import check_precision, training_autocast
 from sb3_nfhiql.common.utils import (
     DatasetOnlyEnv,
     GradientStepProgressBar,
@@ -69,10 +71,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         on CUDA, ``"highest"`` in float32; None leaves torch's setting. Set for each gradient step only.
     :param precision: ``"fp32"``, or ``"bf16"``: mixed precision, each step's forward pass under
         ``torch.autocast`` to bfloat16 with float32 master weights, optimiser state and density algebra
-        (:mod:`sb3_nfhiql.common.precision`); refused on a device without bfloat16 hardware (a CPU needs
+        (:mod:`sb3_nfhiql.common.nn.precision`); refused on a device without bfloat16 hardware (a CPU needs
         AVX512-BF16 or AMX). Evaluation and ``predict`` always run in float32
     :param keep_freed_memory: on Linux/glibc and the CPU, keep freed memory in the process for reuse from the first
-        gradient step on (:func:`sb3_nfhiql.common.allocator.keep_freed_memory`, process-wide): the large
+        gradient step on (:func:`sb3_nfhiql.common.algorithm.allocator.keep_freed_memory`, process-wide): the large
         temporaries of a step then stop page-faulting, 7-15% faster at the default sizes; the process keeps its
         peak heap
     :param dataset_kwargs: arguments of ``load_dataset`` when ``dataset`` is a path or a name; next to a loaded
@@ -442,9 +444,10 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         exclude: list[str] | None = None,
         include: list[str] | None = None,
     ) -> None:
-        """SB3's zip plus a plain-data manifest (:mod:`sb3_nfhiql.common.save_util`), so that :meth:`load` needs no
-        unpickling. A path is written to a temporary file in the same folder and renamed: a crash mid-save keeps the
-        old one. A model with non-finite parameters is refused rather than written over a good one."""
+        """SB3's zip plus a plain-data manifest (:mod:`sb3_nfhiql.common.checkpoints.save_util`), so that
+        :meth:`load` needs no unpickling. A path is written to a temporary file in the same folder and renamed: a
+        crash mid-save keeps the old one. A model with non-finite parameters is refused rather than written over a
+        good one."""
         bad = [n for n, p in self.policy.named_parameters() if not bool(th.isfinite(p).all())]
         if bad:
             raise NonFiniteError(f"refusing to save: parameters {bad[:3]} are non-finite")

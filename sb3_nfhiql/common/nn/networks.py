@@ -1,6 +1,6 @@
 """MLPs shared by the algorithms: a plain MLP, an ensemble evaluated as one batched network, HIQL's goal_rep.
 
-Each network also exports itself for the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`): :func:`export_mlp`
+Each network also exports itself for the NumPy runtime (:mod:`sb3_nfhiql.common.export.runtime`): :func:`export_mlp`
 beside :func:`mlp`, :meth:`EnsembleMLP.export` beside its ``forward``. An export writes the layer's arrays into a
 dict under names built from ``prefix`` and returns its JSON-able spec, or None where the runtime has no such
 layer (the caller then stays with PyTorch).
@@ -18,7 +18,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_nfhiql.common.precision import float32_region, upcast
+from sb3_nfhiql.common.nn.precision import float32_region, upcast
 
 
 def reference_bound(fan_in: int, fan_out: int, scale: float = 1.0) -> float:

@@ -2,7 +2,7 @@
 
 A head is a density over ``x`` (an action or a subgoal) that can be evaluated exactly (``log_prob``) and sampled
 with the reparameterisation trick. The algorithm code only talks to :class:`ConditionalHead`, so a flow
-(:class:`sb3_nfhiql.common.flows.ConditionalRealNVP`) and the HIQL Gaussian (:class:`DiagGaussianHead`) are
+(:class:`sb3_nfhiql.common.nn.flows.ConditionalRealNVP`) and the HIQL Gaussian (:class:`DiagGaussianHead`) are
 interchangeable.
 """
 
@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from sb3_nfhiql.common.networks import OutputLinear, describes, export_mlp, mlp, reference_init_
-from sb3_nfhiql.common.runtime import RUNTIME_STRATEGIES
+from sb3_nfhiql.common.export.runtime import RUNTIME_STRATEGIES
+from sb3_nfhiql.common.nn.networks import OutputLinear, describes, export_mlp, mlp, reference_init_
 
 DETERMINISTIC_STRATEGIES = ("zero", "mode", "best_of_n", "temperature")
 # Seed of the fixed base points of the "mode" strategy: the same points in every process, so that a deterministic

@@ -1,5 +1,5 @@
 """A model zip's bytes and its plain JSON entries, read without unpickling anything: the first step of every load
-(:mod:`sb3_nfhiql.common.save_util`), and what an error message says about who wrote a file."""
+(:mod:`sb3_nfhiql.common.checkpoints.save_util`), and what an error message says about who wrote a file."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 ``precision="bf16"`` runs each gradient step's forward pass under ``torch.autocast(device, torch.bfloat16)``:
 linear layers (``addmm``, ``mm``, ``linear``) take bfloat16 copies of their float32 inputs and weights, so the
 matmuls run on the CPU's AVX512-BF16 / AMX instructions (oneDNN) or CUDA's tensor cores. Every network's output
-layer computes in float32 (:class:`sb3_nfhiql.common.networks.OutputLinear`, in a :func:`float32_region` on
+layer computes in float32 (:class:`sb3_nfhiql.common.nn.networks.OutputLinear`, in a :func:`float32_region` on
 :func:`upcast` inputs), so values, log-determinants, log-probabilities, expectile and AWR weights keep float32
 resolution. Parameters, gradients and Adam's
 state stay float32: the optimiser updates the master weights.

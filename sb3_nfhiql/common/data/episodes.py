@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.data.dataset import GoalDataset
 
 #: The options of ``load_dataset`` that apply to a dataset already in memory: they choose whole episodes
 #: (:meth:`GoalDataset.subsample`). The others (``goal_indices``, ``clip_actions``, ...) say how to read a file.

@@ -33,9 +33,9 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
-from sb3_nfhiql.common.buffers import GoalSampling, HierarchicalGoalSampling
-from sb3_nfhiql.common.checkpoint_checks import check_saved_values
-from sb3_nfhiql.common.model_zips import foreign_library, load_source, written_by
+from sb3_nfhiql.common.checkpoints.checks import check_saved_values
+from sb3_nfhiql.common.checkpoints.model_zips import foreign_library, load_source, written_by
+from sb3_nfhiql.common.data.buffers import GoalSampling, HierarchicalGoalSampling
 from sb3_nfhiql.common.policies import GoalConditionedPolicy
 from sb3_nfhiql.common.utils import CheckpointError
 from sb3_nfhiql.version import __version__

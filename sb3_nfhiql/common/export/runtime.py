@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_nfhiql.common.hierarchy import PolicyState, as_goal_batch, episode_starts, hierarchical_step
+from sb3_nfhiql.common.export.hierarchy import PolicyState, as_goal_batch, episode_starts, hierarchical_step
 
 try:  # exact GELU is x * Phi(x); SciPy's ndtr is Phi in one call
     from scipy.special import ndtr as _normal_cdf
@@ -63,7 +63,7 @@ NOT_AN_EXPORT = (
 
 
 def length_normalize(z: np.ndarray) -> np.ndarray:
-    """Onto the sphere of radius ``sqrt(d)``, as ``sb3_nfhiql.common.networks.length_normalize`` (eps 1e-6).
+    """Onto the sphere of radius ``sqrt(d)``, as ``sb3_nfhiql.common.nn.networks.length_normalize`` (eps 1e-6).
 
     :param z: ``[n, d]`` float32
     """

@@ -15,7 +15,7 @@ from typing import Any, Callable  # noqa: UP035 - the aliases below stay typing.
 
 import gymnasium as gym
 
-from sb3_nfhiql.common.dataset import GoalDataset
+from sb3_nfhiql.common.data.dataset import GoalDataset
 
 DatasetLoader = Callable[..., GoalDataset]
 EnvMaker = Callable[[str], gym.Env]
@@ -42,7 +42,7 @@ def _resolver(role: str) -> Callable[..., Any]:
     if resolver is None:
         raise RuntimeError(
             f"no {role} is installed: import sb3_nfhiql (its root installs them) or call "
-            f"sb3_nfhiql.common.sources.install({role}=...)"
+            f"sb3_nfhiql.common.data.sources.install({role}=...)"
         )
     if isinstance(resolver, str):
         module, _, name = resolver.partition(":")

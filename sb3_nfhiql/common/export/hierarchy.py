@@ -1,5 +1,5 @@
 """The hierarchical control loop of ``predict``, in NumPy alone: shared by the PyTorch policy and the NumPy
-runtime (:mod:`sb3_nfhiql.common.runtime`), so both re-plan subgoals by the same rule and refuse the same inputs.
+runtime (:mod:`sb3_nfhiql.common.export.runtime`), so both re-plan subgoals by the same rule and refuse the same inputs.
 No torch import: the runtime runs on boards without it.
 
 Every check here runs at every step, so each is a handful of attribute reads or one reduction per array; finding

@@ -6,7 +6,7 @@ The flow is a list of small bijections, each with one job, all sharing one inter
 No transform looks at tensor values on the host (no ``.item()``, no ``nonzero()``), so nothing synchronises
 with a GPU; the coupling split is a fixed slice and permutations are index buffers.
 
-Each transform also exports itself for the NumPy runtime (:mod:`sb3_nfhiql.common.runtime`), next to its
+Each transform also exports itself for the NumPy runtime (:mod:`sb3_nfhiql.common.export.runtime`), next to its
 ``forward``: ``export(prefix, arrays, copy)`` writes its arrays under ``prefix`` and returns its JSON-able spec, or
 None where the runtime cannot run it (the policy then stays with PyTorch).
 """
@@ -22,9 +22,9 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from sb3_nfhiql.common.heads import ConditionalHead, standard_normal_log_prob
-from sb3_nfhiql.common.networks import as_array, describes, export_mlp, mlp
-from sb3_nfhiql.common.precision import float32_region
+from sb3_nfhiql.common.nn.heads import ConditionalHead, standard_normal_log_prob
+from sb3_nfhiql.common.nn.networks import as_array, describes, export_mlp, mlp
+from sb3_nfhiql.common.nn.precision import float32_region
 
 PERMUTATIONS = ("reverse", "random", "lu")
 

@@ -26,7 +26,7 @@ from typing import Any
 import torch as th
 from gymnasium import spaces
 
-from sb3_nfhiql.common.precision import check_precision
+from sb3_nfhiql.common.nn.precision import check_precision
 from sb3_nfhiql.common.utils import CheckpointError, is_integer, is_real
 
 _INT = (lambda v: is_integer(v) and 0 <= v < 2**63, "an integer >= 0")
