@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import shutil
 import time
@@ -54,6 +53,7 @@ class TrainingJob:
         then the env id may name nothing that can be made.
         """
         from sb3_nfhiql.datasets import BUILTIN_DATASETS, builtin_dataset_path, load_dataset
+        from sb3_nfhiql.datasets.cache import FIRST_USE_WORKERS
 
         config, flags = self.config, self.config.flags
         env_widths = None
@@ -61,9 +61,8 @@ class TrainingJob:
             env_widths = goal_env_widths(config.env_id, dict(config.eval_env_kwargs))
         source = config.source
         if source in BUILTIN_DATASETS and not pathlib.Path(source).exists():
-            # Generated on first use, by as many processes as there are cores.
             self.source_path = str(builtin_dataset_path(source, num_episodes=config.episodes,
-                                                        n_workers=min(os.cpu_count() or 1, 4), verbose=flags.verbose))
+                                                        n_workers=FIRST_USE_WORKERS, verbose=flags.verbose))
         dataset = load_dataset(self.source_path or source, fraction=flags.dataset_fraction, seed=flags.seed,
                                **config.dataset_kwargs)
         if env_widths is not None:

@@ -19,6 +19,8 @@ from sb3_nfhiql.datasets.generators import DEFAULT_EPISODE_LENGTH, DEFAULT_NUM_E
 
 DATA_DIR_ENV_VAR = "SB3_NFHIQL_DATA_DIR"
 DEFAULT_CACHE_DIR = pathlib.Path("~/.cache/sb3_nfhiql/datasets")
+#: Processes that generate a built-in dataset on its first use by a run (train, sweep): one per core, at most 4.
+FIRST_USE_WORKERS = min(os.cpu_count() or 1, 4)
 
 #: Names :func:`builtin_dataset_path` can generate (OGBench dataset names).
 BUILTIN_DATASETS: tuple[str, ...] = (

@@ -333,9 +333,10 @@ def sweep(
     if pending:
         ray = require("ray", "sb3-nfhiql sweep")
         from sb3_nfhiql.datasets import builtin_dataset_path
+        from sb3_nfhiql.datasets.cache import FIRST_USE_WORKERS
 
         for name in sorted(builtins):  # once here, not by each worker racing for the same file
-            builtin_dataset_path(name, num_episodes=dataset_episodes, n_workers=min(os.cpu_count() or 1, 4),
+            builtin_dataset_path(name, num_episodes=dataset_episodes, n_workers=FIRST_USE_WORKERS,
                                  verbose=verbose)
         _run_on_ray(ray, pending, root, address, cpus_per_run, gpus_per_run, num_cpus, verbose)
     done = read_runs(root)
