@@ -26,6 +26,8 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
+from sb3_nfhiql.algos import ALGO_PATHS, display_name
+
 CONFIGS: dict[str, dict[str, Any]] = {
     # zoo_configs' ENV@cpu entries, a few evaluations with few episodes: fits a 2-core CPU.
     "cpu": dict(
@@ -40,7 +42,6 @@ CONFIGS: dict[str, dict[str, Any]] = {
         fractions=[1.0, 0.5], n_timesteps=1_000_000, n_evals=10, episodes_per_task=50,
     ),
 }
-ALGO_ORDER = ["nfhiql", "hiql", "nfgciql", "gciql", "gcbc"]
 
 
 def report_rows(out: pathlib.Path) -> list[dict[str, Any]]:
@@ -159,8 +160,8 @@ def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fr
                           for t, v in zip(r["timesteps"], r["success"]))
         per_task = _per_task_cell(_last_three_per_task(r)) if r.get("task_success_curve") else "-"
         seconds = f"{r['seconds']:.0f}" if r.get("seconds") is not None else "-"
-        lines.append(f"| {r['task']} | {r['algo'].upper()} | {int(100 * r['fraction'])}% | {r['seed']} | {curve} | "
-                     f"{100 * r['final']:.1f} | {per_task} | {r.get('threads', '-')} | {seconds} |")
+        lines.append(f"| {r['task']} | {display_name(r['algo'])} | {int(100 * r['fraction'])}% | {r['seed']} | "
+                     f"{curve} | {100 * r['final']:.1f} | {per_task} | {r.get('threads', '-')} | {seconds} |")
     return lines
 
 
@@ -175,7 +176,7 @@ def report(out: pathlib.Path) -> str:
     rows = report_rows(out)
     if not rows:
         raise SystemExit(f"{out / 'runs.jsonl'}: expected finished runs, found none")
-    algos = sorted({r["algo"] for r in rows}, key=ALGO_ORDER.index)
+    algos = sorted({r["algo"] for r in rows}, key=list(ALGO_PATHS).index)  # the registry's order
     tasks = sorted({r["task"] for r in rows})
     fractions = sorted({r["fraction"] for r in rows}, reverse=True)
 
@@ -190,14 +191,14 @@ def report(out: pathlib.Path) -> str:
     lines = []
     for fraction in fractions:
         lines.append(f"\n**{int(100 * fraction)}% of the dataset** (success %, mean ± std over seeds)\n")
-        lines.append("| task | " + " | ".join(a.upper() for a in algos) + " |")
+        lines.append("| task | " + " | ".join(display_name(a) for a in algos) + " |")
         lines.append("|---" * (len(algos) + 1) + "|")
         for task in tasks:
             lines.append(f"| {task} | " + " | ".join(cell(a, task, fraction)[1] for a in algos) + " |")
     if len(fractions) == 2:
         lines.append(f"\n**Drop from {int(100 * fractions[0])}% to {int(100 * fractions[1])}% of the data** "
                      "(percentage points, mean over seeds [bootstrap 95% interval]; lower is better)\n")
-        lines.append("| task | " + " | ".join(a.upper() for a in algos) + " |")
+        lines.append("| task | " + " | ".join(display_name(a) for a in algos) + " |")
         lines.append("|---" * (len(algos) + 1) + "|")
         for task in tasks:
             cells = []
@@ -209,10 +210,11 @@ def report(out: pathlib.Path) -> str:
                 else:
                     cells.append("-")
             lines.append(f"| {task} | " + " | ".join(cells) + " |")
-        pairs = [(a, b) for a, b in (("hiql", "nfhiql"), ("gciql", "nfgciql")) if a in algos and b in algos]
+        pairs = [(a, b) for a, b in (("hiql", "nfhiql"), ("gciql", "nfgciql"), ("gcbc", "nfgcbc"))
+                 if a in algos and b in algos]
         for base, flow in pairs:
-            lines.append(f"\n**{base.upper()}'s drop minus {flow.upper()}'s** (points [bootstrap 95% interval]; "
-                         f"above 0: {flow.upper()} loses less)\n")
+            lines.append(f"\n**{display_name(base)}'s drop minus {display_name(flow)}'s** (points [bootstrap 95% "
+                         f"interval]; above 0: {display_name(flow)} loses less)\n")
             lines.append("| task | difference |")
             lines.append("|---|---|")
             for task in tasks:
@@ -231,7 +233,7 @@ def report(out: pathlib.Path) -> str:
                 and r.get("task_success_curve")]
         if runs:
             per_task = np.mean([_last_three_per_task(r) for r in runs], axis=0)
-            lines.append(f"| {task} | {algo.upper()} | {int(100 * fraction)}% | {len(runs)} | "
+            lines.append(f"| {task} | {display_name(algo)} | {int(100 * fraction)}% | {len(runs)} | "
                          f"{_per_task_cell(per_task)} |")
     lines += _each_run(rows, tasks, algos, fractions)
     unfinished = unfinished_runs(out, rows)
@@ -242,7 +244,7 @@ def report(out: pathlib.Path) -> str:
         lines.append("|---|---|---|---|---|---|")
         for r in unfinished:
             curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" for t, v in zip(r["timesteps"], r["success"]))
-            lines.append(f"| {r['task']} | {r['algo'].upper()} | {int(100 * r['fraction'])}% | {r['seed']} | "
+            lines.append(f"| {r['task']} | {display_name(r['algo'])} | {int(100 * r['fraction'])}% | {r['seed']} | "
                          f"{r['timesteps'][-1] if r['timesteps'] else 0} of {r['n_timesteps']} | {curve} |")
     table = "\n".join(lines)
     (out / "table.md").write_text(table + "\n")
@@ -277,7 +279,7 @@ def report(out: pathlib.Path) -> str:
             ax.bar(
                 np.arange(len(algos)) + i * width, means, width, yerr=sds, capsize=3, label=f"{int(100 * fraction)}%"
             )
-        ax.set_xticks(np.arange(len(algos)) + width * (len(fractions) - 1) / 2, [a.upper() for a in algos])
+        ax.set_xticks(np.arange(len(algos)) + width * (len(fractions) - 1) / 2, [display_name(a) for a in algos])
         ax.set_ylabel("success (%)")
         ax.set_title(task)
         ax.legend()

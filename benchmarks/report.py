@@ -255,6 +255,41 @@ def parity() -> str:
     return "\n".join(lines).rstrip() + "\n" + _provenance("ogbench_parity")
 
 
+def manipulation() -> str:
+    """The comparison on the manipulation tasks: every method at 100% and 50% of the episodes, per task at 100%,
+    and the drop with its bootstrap interval; what has not run yet is named."""
+    meta = json.loads((STUDIES / "manipulation" / "study.json").read_text())
+    lines = []
+    for env in meta["envs"]:
+        path = STUDIES / "manipulation" / env / "runs.jsonl"
+        rows = _runs(path) if path.exists() else []
+        lines += [f"**{env}** (success %, mean of the last three evaluations; mean ± std over seeds, n seeds)", ""]
+        if rows:
+            lines += ["| method | 100% | 50% | drop [95%] | task 1 | task 2 | task 3 | task 4 | task 5 |",
+                      "|---|---|---|---|---|---|---|---|---|"]
+        missing = []
+        for algo in meta["algos"]:
+            figures = {f: [_last_three(r) for r in sorted(rows, key=lambda r: r["seed"])
+                           if r["algo"] == algo and r["fraction"] == f] for f in (1.0, 0.5)}
+            done = {f: len(figures[f]) for f in figures}
+            if done[1.0] < len(meta["seeds"]) or done[0.5] < len(meta["seeds"]):
+                missing.append(f"{NAMES[algo]} ({done[1.0]} + {done[0.5]} of {len(meta['seeds'])} + "
+                               f"{len(meta['seeds'])})")
+            if not figures[1.0]:
+                continue
+            full = [o for o, _ in figures[1.0]]
+            half = [o for o, _ in figures[0.5]]
+            drop = (f"{statistics.mean(full) - statistics.mean(half):+.1f} {_interval([full, half], _drop)}"
+                    if half else "-")
+            per_task = " | ".join(f"{v:.0f}" for v in np.mean([t for _, t in figures[1.0]], axis=0))
+            lines.append(f"| {NAMES[algo]} | {_mean_std(full)} (n={len(full)}) | "
+                         + (f"{_mean_std(half)} (n={len(half)})" if half else "-") + f" | {drop} | {per_task} |")
+        if missing:
+            lines.append(("\n" if rows else "") + f"Still to run (finished runs at 100% + 50%): {', '.join(missing)}.")
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n" + _provenance("manipulation")
+
+
 def summary() -> str:
     """The package README's one table: each question's current figure, with a link to its study."""
     link = "[{0}](benchmarks/studies/{0}/)".format
@@ -331,7 +366,7 @@ def summary() -> str:
 
 SECTIONS: dict[str, Callable[[], str]] = {
     "main_job": main_job, "learning": learning, "data": data_question, "budget": time_budget,
-    "value": value_reference, "speed": speed, "parity": parity, "summary": summary,
+    "value": value_reference, "speed": speed, "parity": parity, "manipulation": manipulation, "summary": summary,
 }
 # Which blocks each committed file holds.
 RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "value", "parity", "speed"],

@@ -28,7 +28,7 @@ def test_report_table_and_plots(tmp_path) -> None:
     assert "| pointmaze-medium-navigate-v0 | 50.0 ± 14.1 (n=2: 40, 60) | 20.0 ± 14.1 (n=2: 10, 30) |" in table
     # Drops with their intervals: resampling 2 seeds of each group gives every mean between the extremes.
     assert "| pointmaze-medium-navigate-v0 | +10.0 [-10.0, +30.0] | +40.0 [+30.0, +50.0] |" in table
-    assert "**HIQL's drop minus NFHIQL's**" in table
+    assert "**HIQL's drop minus NF-HIQL's**" in table
     assert "| pointmaze-medium-navigate-v0 | +30.0 [" in table
     assert (tmp_path / "curves.png").stat().st_size > 1000 and (tmp_path / "fractions.png").stat().st_size > 1000
 
@@ -177,9 +177,8 @@ def test_study_carried_between_machines(tmp_path) -> None:
     import numpy as np
     import yaml
 
-    study = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "studies" / "data_efficiency"
-    sys.path.insert(0, str(study))
-    from publish import publish, restore
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
+    from publish_study import publish, restore
 
     def row(seed, final, status="ok"):
         return dict(algo="hiql", env="pointmaze-medium-navigate-v0", fraction=1.0, seed=seed, status=status,

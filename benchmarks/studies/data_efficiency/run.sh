@@ -19,7 +19,7 @@
 # run from its latest checkpoint (every 10k steps). Across machines: before each regime the finished runs
 # committed in RESULTS/REGIME are restored into OUT/REGIME/runs.jsonl, and after every pair the report
 # (table.md, curves.png, unfinished runs included) and every run's evaluations are published there
-# (publish.py beside this script); commit RESULTS to carry the study to the next machine.
+# (benchmarks/publish_study.py); commit RESULTS to carry the study to the next machine.
 #
 #     bash benchmarks/studies/data_efficiency/run.sh [PRESET=cpu] [OUT=benchmarks/out/study50k] \
 #         [ALGOS="nfhiql hiql"] [CPUS=1] [RESULTS=benchmarks/studies/data_efficiency_cpu] [AT_ONCE=1]
@@ -34,7 +34,6 @@ if [[ $at_once != 1 && $at_once != 2 ]]; then
     echo "run.sh: error: AT_ONCE must be 1 or 2 (the runs of a pair), got '$at_once'" >&2
     exit 2
 fi
-here=$(dirname "$0")
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 
 pair() {  # pair ALGO REGIME SEED: both fractions of one seed, then the report, published
@@ -44,13 +43,13 @@ pair() {  # pair ALGO REGIME SEED: both fractions of one seed, then the report, 
         --preset "$preset" -n 50000 --eval-freq 10000 --eval-episodes 20 --cpus-per-run "$cpus" \
         --num-cpus "$((cpus * at_once))" "${extra[@]}" -f "$out/$regime"
     python benchmarks/compare.py --report-only --out "$out/$regime" > /dev/null
-    python "$here/publish.py" publish "$out/$regime" "$results/$regime"
+    python benchmarks/publish_study.py publish "$out/$regime" "$results/$regime"
 }
 
 queue() {  # queue ALGO...: every regime and seed, the given algorithms in turn, one run at a time
     local regime seed algo
     for regime in scarce100 full1000; do
-        python "$here/publish.py" restore "$out/$regime" "$results/$regime"
+        python benchmarks/publish_study.py restore "$out/$regime" "$results/$regime"
         for seed in 0 1 2; do
             for algo in "$@"; do
                 pair "$algo" "$regime" "$seed"

@@ -1,12 +1,12 @@
-"""Carry a data study between machines: its results folder in the repository holds what a fresh machine needs.
+"""Carry a sweep study between machines: its results folder in the repository holds what a fresh machine needs.
 
 A study's run folders (checkpoints of ~18 MB per NF-HIQL run) stay out of git, so a study that spans several
 machines keeps its finished runs in a committed folder instead: ``runs.jsonl`` (every finished run's whole curve,
 which the sweep reads to skip it and the report reads to draw it), the report, and each run's
 ``evaluations.npz`` as ``evaluations/ALGO_fFRACTION_sSEED.npz``.
 
-    python benchmarks/studies/data_efficiency/publish.py restore OUT/REGIME RESULTS/REGIME   # before the sweep
-    python benchmarks/studies/data_efficiency/publish.py publish OUT/REGIME RESULTS/REGIME   # after the report
+    python benchmarks/publish_study.py restore OUT/REGIME RESULTS/REGIME   # before the sweep
+    python benchmarks/publish_study.py publish OUT/REGIME RESULTS/REGIME   # after the report
 
 ``restore`` merges the committed ``runs.jsonl`` into the working one (rows already there win), so a re-run skips
 what another machine finished. ``publish`` copies the working ``runs.jsonl``, ``table.md``, ``curves.png`` and
@@ -21,7 +21,7 @@ import sys
 
 from sb3_nfhiql.tune.sweep import read_runs
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # benchmarks/, for compare.py
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # benchmarks/, for compare.py
 from compare import evaluated_run_folders  # noqa: E402
 
 
