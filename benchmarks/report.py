@@ -259,6 +259,7 @@ def manipulation() -> str:
     """The comparison on the manipulation tasks: every method at 100% and 50% of the episodes, per task at 100%,
     and the drop with its bootstrap interval; what has not run yet is named."""
     meta = json.loads((STUDIES / "manipulation" / "study.json").read_text())
+    n_seeds = len(meta["seed_list"])
     lines = []
     for env in meta["envs"]:
         path = STUDIES / "manipulation" / env / "runs.jsonl"
@@ -272,9 +273,8 @@ def manipulation() -> str:
             figures = {f: [_last_three(r) for r in sorted(rows, key=lambda r: r["seed"])
                            if r["algo"] == algo and r["fraction"] == f] for f in (1.0, 0.5)}
             done = {f: len(figures[f]) for f in figures}
-            if done[1.0] < len(meta["seeds"]) or done[0.5] < len(meta["seeds"]):
-                missing.append(f"{NAMES[algo]} ({done[1.0]} + {done[0.5]} of {len(meta['seeds'])} + "
-                               f"{len(meta['seeds'])})")
+            if done[1.0] < n_seeds or done[0.5] < n_seeds:
+                missing.append(f"{NAMES[algo]} ({done[1.0]} + {done[0.5]} of {n_seeds} + {n_seeds})")
             if not figures[1.0]:
                 continue
             full = [o for o, _ in figures[1.0]]

@@ -14,6 +14,9 @@
 # (benchmarks/publish_study.py). Commit RESULTS to carry the study to the next machine; the record's tables
 # (`python benchmarks/report.py --write`) read it.
 #
+# Ray runs its workers at nice 15: beside other work they get only what it leaves (RAY_worker_niceness=0 to
+# compete for the CPUs on equal terms).
+#
 #     bash benchmarks/studies/manipulation/run.sh
 #     ENVS=cube-single-play-v0 SEEDS=0 N=300 EPISODES=1 OUT=/tmp/smoke RESULTS=/tmp/smoke_results \
 #         bash benchmarks/studies/manipulation/run.sh                                        # a smoke test
@@ -49,8 +52,10 @@ queue() {  # queue ALGO,ALGO,...: every env and seed, these algorithms in turn
 }
 
 mkdir -p "$out"
-for env in $envs; do
-    sb3-nfhiql generate --env "$env" > /dev/null  # once, before two queues could race for the same file
+for env in $envs; do  # once, before two queues could race for the same file
+    echo "dataset $env (log: $out.generate.log)"
+    sb3-nfhiql generate --env "$env" >> "$out.generate.log" 2>&1 || {
+        echo "run.sh: error: generating $env failed (see $out.generate.log)" >&2; exit 1; }
 done
 for q in $queues; do
     queue "$q" > "$out.${q//,/-}.log" 2>&1 &
