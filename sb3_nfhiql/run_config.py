@@ -208,7 +208,12 @@ class RunConfig:
         """
         from sb3_nfhiql.algos import get_algo
         from sb3_nfhiql.datasets import BUILTIN_DATASETS
-        from sb3_nfhiql.hyperparams import default_config_path, default_eval_episodes, default_eval_freq
+        from sb3_nfhiql.hyperparams import (
+            default_config_path,
+            default_eval_episodes,
+            default_eval_freq,
+            read_hyperparams,
+        )
         from sb3_nfhiql.runs import resume_point
 
         _check_int("-n/--n-timesteps", flags.n_timesteps, 1)
@@ -235,7 +240,7 @@ class RunConfig:
                 raise ValueError(f"--precision: expected the value of -params precision "
                                  f"({merged['precision']!r}) or one of the two, found {flags.precision!r}")
             merged["precision"] = flags.precision
-        hp = read_entry(conf, env_id, algo_cls, preset, merged)
+        hp = read_hyperparams(conf, env_id, algo_cls, preset, overrides=merged)
         where = f"{conf}[{hp.entry!r}]"
         cli_env_kwargs = {**_kv(flags.eval_env_kwargs, "--eval-env-kwargs"), **(eval_env_kwargs or {})}
         n_timesteps = flags.n_timesteps if flags.n_timesteps is not None else hp.n_timesteps
@@ -329,18 +334,3 @@ class RunConfig:
             config["eval_env_kwargs"] = _plain(dict(self.eval_env_kwargs))
         config["set_by_cli"] = sorted(set_by_cli)
         return config
-
-
-def read_entry(conf: str | pathlib.Path, env_id: str, algo_cls: type, preset: str,
-               overrides: Mapping[str, Any] | None = None) -> Any:
-    """The YAML entry of a run (every front end reads it here: ``train``, ``optimize``, ``sweep``, the zoo wrapper).
-
-    :param conf: the YAML file
-    :param env_id: the env (the entry's key)
-    :param algo_cls: the algorithm (its constructor checks the keys)
-    :param preset: ``ENV@PRESET`` (``"reference"``: the ``ENV`` entry)
-    :param overrides: ``-params`` values laid over it
-    """
-    from sb3_nfhiql.hyperparams import read_hyperparams
-
-    return read_hyperparams(conf, env_id, algo_cls, preset, overrides=dict(overrides or {}))

@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 
 from sb3_nfhiql.cli_checks import check_widths, goal_env_widths
-from sb3_nfhiql.run_config import RunConfig, TrainFlags, add_train_arguments, train_parser  # noqa: F401
+from sb3_nfhiql.run_config import RunConfig, TrainFlags
 from sb3_nfhiql.runs import _discard_run_dir, _plain, claim_run_dir, holds_saved_model, plot_runs, success_table
 
 
@@ -35,14 +35,6 @@ class TrainingJob:
         self.config, self.started = config, time.time()
         self.source_path: str | None = None
         self.model: Any = None
-
-    @classmethod
-    def from_args(cls, args: argparse.Namespace) -> TrainingJob:
-        """The job of a parsed ``train`` command line.
-
-        :param args: ``sb3-nfhiql train``'s namespace, or :func:`train_parser`'s
-        """
-        return cls(RunConfig.resolve(TrainFlags.from_namespace(args)))
 
     # ---- before the run folder exists --------------------------------------------------------------------------
     def load_dataset(self) -> Any:
