@@ -206,7 +206,10 @@ class RunConfig:
             a class)
         :param eval_env_kwargs: evaluation env arguments laid over ``--eval-env-kwargs``
         """
+        from stable_baselines3.common.utils import get_device
+
         from sb3_nfhiql.algos import get_algo
+        from sb3_nfhiql.common.nn.precision import check_precision
         from sb3_nfhiql.datasets import BUILTIN_DATASETS
         from sb3_nfhiql.hyperparams import (
             default_config_path,
@@ -250,6 +253,8 @@ class RunConfig:
         if flags.tensorboard_log is not None:
             require_tensorboard(flags.tensorboard_log)
         algo_kwargs = dict(hp.algo_kwargs)
+        if algo_kwargs.get("precision") is not None:  # refused here, not after the dataset has loaded
+            check_precision(algo_kwargs["precision"], get_device(flags.device))
         dataset_kwargs = dict(algo_kwargs.pop("dataset_kwargs", {}) or {})
         source = flags.dataset or hp.dataset or env_id
         yaml_episodes = dataset_kwargs.pop("generate_episodes", None)  # never a reader option: taken out

@@ -54,6 +54,17 @@ def test_resolution_names_the_flag_before_any_work(tmp_path) -> None:
     assert not list(tmp_path.iterdir())  # nothing read or written
 
 
+def test_bf16_without_the_hardware_is_refused_before_the_dataset_loads(monkeypatch) -> None:
+    from sb3_nfhiql.common.nn import precision
+
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: {"cpu_name": "Old CPU"})
+    with pytest.raises(ValueError, match="precision: expected a device with bfloat16 hardware for 'bf16', found "
+                                         "that Old CPU has neither"):
+        RunConfig.resolve(TrainFlags(precision="bf16", device="cpu"))
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: {"avx512_bf16": True})
+    assert RunConfig.resolve(TrainFlags(precision="bf16", device="cpu")).algo_kwargs["precision"] == "bf16"
+
+
 def test_the_record_says_which_values_the_command_line_set() -> None:
     config = RunConfig.resolve(TrainFlags(env="pointmaze-medium-navigate-v0", preset="cpu", n_timesteps=40, seed=2,
                                           hyperparams=["batch_size:64"]))
