@@ -141,7 +141,27 @@ def main_job() -> str:
             + "\n\n**Trained to 6k steps, the best of 4 evaluations kept** (`best_model.zip`; the first 3k steps are "
             "the main job's own, step for step):\n\n"
             + "\n".join(_main_job_best_table(STUDIES / "main_job" / "best_of_6k")[0])
-            + "\n" + _provenance("main_job/best_of_6k"))
+            + "\n" + _provenance("main_job/best_of_6k")
+            + "\n\n**More steps in the same time: a cheaper step, 15 minutes of one core** (selection episodes, env "
+            "seed 5000; each checkpoint and the final model):\n\n" + _faster_steps_table()
+            + "\n" + _provenance("main_job/faster_steps"))
+
+
+def _faster_steps_table() -> str:
+    """Per candidate and seed: the steps reached in the budget and the success at each checkpoint."""
+    path = STUDIES / "main_job" / "faster_steps" / "rows.jsonl"
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    lines = ["| candidate | seed | steps in 15 min | 5k | 10k | 15k | final | final per task (1-5) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for cand, seed in sorted({(r["candidate"], r["seed"]) for r in rows}):
+        mine = {r["model"]: r for r in rows if (r["candidate"], r["seed"]) == (cand, seed)}
+        final = mine["model_final.zip"]
+        cells = [f"{100 * mine[f'model_{k}_steps.zip']['overall']:.0f}" if f"model_{k}_steps.zip" in mine else "-"
+                 for k in (5000, 10000, 15000)]
+        per_task = "/".join(f"{100 * t:.0f}" for t in final["per_task"])
+        lines.append(f"| {cand} | {seed} | {final['steps']:,} | " + " | ".join(cells)
+                     + f" | **{100 * final['overall']:.0f}** | {per_task} |")
+    return "\n".join(lines)
 
 
 def learning() -> str:
