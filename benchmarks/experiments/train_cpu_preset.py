@@ -9,7 +9,7 @@ Resumable: a run whose final zip exists is skipped. ``--set`` changes one constr
 Python literal, and the run's folder name records every change, so variants of one seed never share a folder.
 
     python benchmarks/experiments/train_cpu_preset.py ALGO SEED [STEPS=20000] [OUT=logs/experiments]
-        [--preset cpu] [--set KEY=VALUE ...] [--policy KEY=VALUE ...] [--minutes M]
+        [--preset cpu] [--conf FILE.yml] [--set KEY=VALUE ...] [--policy KEY=VALUE ...] [--minutes M]
     e.g. ... nfhiql 0 20000 logs/ablation --policy low_actor_head='"gaussian"' \
              --policy 'low_actor_kwargs=dict(hidden=(256, 256, 256))'
 """
@@ -35,6 +35,8 @@ parser.add_argument("algo"), parser.add_argument("seed", type=int)
 parser.add_argument("steps", type=int, nargs="?", default=20000)
 parser.add_argument("out", nargs="?", default="logs/experiments")
 parser.add_argument("--preset", default="cpu", help="the ENV@PRESET entry of zoo_configs/ALGO.yml")
+parser.add_argument("--conf", type=pathlib.Path, default=None,
+                    help="read the entry from this YAML file instead (e.g. an optimize study's best.yml)")
 parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
 parser.add_argument("--policy", action="append", default=[], metavar="KEY=VALUE")
 parser.add_argument("--minutes", type=float, default=None, help="train for this many minutes (STEPS: the cap)")
@@ -55,7 +57,7 @@ final = out / ("model_final.zip" if args.minutes is not None else f"model_{args.
 if final.exists():
     sys.exit(0)
 cls = get_algo(args.algo)
-hp = read_hyperparams(default_config_path(args.algo), env, cls, args.preset)
+hp = read_hyperparams(args.conf or default_config_path(args.algo), env, cls, args.preset)
 kwargs = {**hp.algo_kwargs, **changes}
 kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), **policy_changes}
 print(out.name, kwargs, flush=True)
