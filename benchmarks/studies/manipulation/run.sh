@@ -26,6 +26,8 @@ queues=${QUEUES:-nfhiql,gciql,gcivl nfgcbc,hiql}
 seeds=${SEEDS:-0 1 2}
 out=${OUT:-benchmarks/out/manipulation}
 results=${RESULTS:-benchmarks/studies/manipulation}
+preset=(--preset "${PRESET:-cpu}")  # PRESET=tuned CONF=FOLDER: the entries tune.sh found (tuned/, ENV@tuned)
+[[ -n ${CONF:-} ]] && preset+=(-conf "$CONF")
 steps=()  # N and EPISODES (per task) shrink the runs for a smoke test; the study leaves them unset
 [[ -n ${N:-} ]] && steps=(-n "$N" --eval-freq "$((N / 5))")
 [[ -n ${EPISODES:-} ]] && steps+=(--eval-episodes "$EPISODES")
@@ -33,7 +35,7 @@ export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 
 pair() {  # pair ALGO ENV SEED: both fractions of one seed, then the report, published
     local algo=$1 env=$2 seed=$3
-    sb3-nfhiql sweep --algos "$algo" --envs "$env" --fractions 1.0 0.5 --seeds "$seed" --preset cpu \
+    sb3-nfhiql sweep --algos "$algo" --envs "$env" --fractions 1.0 0.5 --seeds "$seed" "${preset[@]}" \
         "${steps[@]}" --cpus-per-run 1 --num-cpus 1 -f "$out/$env"
     python benchmarks/compare.py --report-only --out "$out/$env" > /dev/null
     python benchmarks/publish_study.py publish "$out/$env" "$results/$env"
