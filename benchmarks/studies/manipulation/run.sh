@@ -54,13 +54,5 @@ queue() {  # queue ALGO,ALGO,...: every env and seed, these algorithms in turn
 }
 
 mkdir -p "$out"
-for env in $envs; do  # once, before two queues could race for the same file
-    echo "dataset $env (log: $out.generate.log)"
-    sb3-nfhiql generate --env "$env" >> "$out.generate.log" 2>&1 || {
-        echo "run.sh: error: generating $env failed (see $out.generate.log)" >&2; exit 1; }
-done
-for q in $queues; do
-    queue "$q" > "$out.${q//,/-}.log" 2>&1 &
-done
-echo "queues started: $queues (logs: $out.QUEUE.log)"
-wait
+. "$(dirname "$0")/queues.sh"
+run_queues run.sh "$out."

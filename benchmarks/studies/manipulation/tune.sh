@@ -35,12 +35,6 @@ queue() {  # queue ALGO,ALGO,...: every env, these algorithms in turn
 }
 
 mkdir -p "$out"
-for env in $envs; do  # once, before two queues could race for the same file
-    sb3-nfhiql generate --env "$env" >> "$out/generate.log" 2>&1 || {
-        echo "tune.sh: error: generating $env failed (see $out/generate.log)" >&2; exit 1; }
-done
-for q in $queues; do
-    queue "$q" > "$out/${q//,/-}.log" 2>&1 &
-done
-wait
+. "$here/queues.sh"
+run_queues tune.sh "$out/"
 python "$here/assemble.py" "$out" "$conf" --envs $envs

@@ -1,0 +1,18 @@
+# Sourced by run.sh and tune.sh: generate every env's dataset once, then run the caller's `queue` function once per
+# queue, side by side, each into its own log.
+#
+#     run_queues SCRIPT LOG_PREFIX   (uses the caller's $envs, $queues and queue())
+
+run_queues() {
+    local script=$1 prefix=$2 env q
+    for env in $envs; do  # once, before two queues could race for the same file
+        echo "dataset $env (log: ${prefix}generate.log)"
+        sb3-nfhiql generate --env "$env" >> "${prefix}generate.log" 2>&1 || {
+            echo "$script: error: generating $env failed (see ${prefix}generate.log)" >&2; exit 1; }
+    done
+    for q in $queues; do
+        queue "$q" > "${prefix}${q//,/-}.log" 2>&1 &
+    done
+    echo "queues started: $queues (logs: ${prefix}QUEUE.log)"
+    wait
+}
