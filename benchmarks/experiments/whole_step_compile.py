@@ -17,7 +17,6 @@ import argparse
 import pathlib
 import statistics
 import sys
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -26,7 +25,7 @@ import torch as th
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from sb3_nfhiql.common.nn.networks import polyak_update  # noqa: E402
 
-from step_limit import build, gemm_gflops, step_gflop  # noqa: E402
+from step_limit import build, gemm_gflops, median_ms, step_gflop  # noqa: E402
 
 
 def whole_step(model: Any) -> Callable[[], Any]:
@@ -57,15 +56,6 @@ def whole_step(model: Any) -> Callable[[], Any]:
     return step
 
 
-def round_ms(fn: Callable[[], Any], steps: int) -> float:
-    times = []
-    for _ in range(steps):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1000 * statistics.median(times)
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--entry", default="pointmaze-medium-navigate-v0@cpu")
@@ -91,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     for r in range(args.rounds):
         rate = gemm_gflops(th.float32)
         for name, (fn, gflop) in configs.items():
-            ms = round_ms(fn, args.steps)
+            ms = median_ms(fn, args.steps)
             rows[name].append((ms, ms / (1000 * gflop / rate)))
         print(f"round {r + 1}/{args.rounds}: GEMM {rate:.0f} GFLOP/s", flush=True)
     print("| config | GFLOP/step | ms per step (range) | x limit (range) |\n|---|---|---|---|")

@@ -9,7 +9,6 @@ import argparse
 import pathlib
 import statistics
 import sys
-import time
 
 import torch as th
 
@@ -18,6 +17,7 @@ from sb3_nfhiql.algos import get_algo  # noqa: E402
 from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams  # noqa: E402
 
 from speed import synthetic_dataset  # noqa: E402
+from step_limit import median_ms  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--rounds", type=int, default=4)
@@ -42,12 +42,7 @@ for name, change in candidates.items():
 times: dict[str, list[float]] = {name: [] for name in models}
 for _ in range(args.rounds):
     for name, model in models.items():
-        step = []
-        for _ in range(args.steps):
-            start = time.perf_counter()
-            model.train_step()
-            step.append(time.perf_counter() - start)
-        times[name].append(1000 * statistics.median(step))
+        times[name].append(median_ms(model.train_step, args.steps))
 for name, values in times.items():
     params = sum(p.numel() for p in models[name].policy.parameters())
     print(f"{name}: {statistics.median(values):.1f} ms per step (rounds: "
