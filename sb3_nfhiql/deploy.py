@@ -29,6 +29,7 @@ from sb3_nfhiql.common.export.runtime import (
     READABLE_VERSIONS,
     NumpyPolicy,
     _normal_cdf,  # noqa: F401  (benchmarks/ops.py times it from here)
+    acting_policy,
 )
 
 __all__ = ["FORMAT_VERSION", "READABLE_VERSIONS", "NumpyPolicy", "export_numpy", "policy_spec"]
@@ -41,7 +42,7 @@ def policy_spec(model: Any, copy: bool = True) -> tuple[dict[str, Any], dict[str
     :param copy: copy the weights (an export), or view them (CPU only: the arrays follow in-place updates)
     :raises ValueError: naming the policy class and the parts that have no NumPy pass
     """
-    policy = getattr(model, "policy", model)
+    policy = acting_policy(model)  # a model trained with ema_decay exports its averaged weights
     numpy_spec = getattr(policy, "numpy_spec", None)
     if numpy_spec is None:
         found = type(model).__name__ + (f" with a {type(policy).__name__} policy" if policy is not model else "")

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_nfhiql.common.export.runtime import acting_policy
 from sb3_nfhiql.envs.maze_oracle import MazeOracle
 
 
@@ -120,7 +121,8 @@ def record_rollouts(
     try:
         maze = maze_of(env, env_id)
         goal_dim = env.observation_space["desired_goal"].shape[0]
-        decode = SubgoalDecoder(getattr(model, "policy", None), free_cell_grid(maze) if goal_dim == 2 else None)
+        policy = acting_policy(model) if hasattr(model, "policy") else None
+        decode = SubgoalDecoder(policy, free_cell_grid(maze) if goal_dim == 2 else None)
         rollouts = []
         for k, task in enumerate(task_ids):
             env.set_task(task)

@@ -44,6 +44,8 @@ class GCBC(OfflineGoalAlgorithm):
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
         :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
+    :param ema_decay: act with an exponential moving average of the weights of this decay (None: the trained
+        weights act; see :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCBCPolicy}
@@ -72,6 +74,7 @@ class GCBC(OfflineGoalAlgorithm):
         device: th.device | str = "auto",
         seed: int | None = None,
         precision: str = "fp32",
+        ema_decay: float | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         sampling = GoalSampling(
@@ -99,6 +102,7 @@ class GCBC(OfflineGoalAlgorithm):
             device=device,
             seed=seed,
             precision=precision,
+            ema_decay=ema_decay,
         )
         self.discount = discount
         if _init_setup_model:

@@ -97,6 +97,8 @@ class GCIQL(OfflineGoalAlgorithm):
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
         :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
+    :param ema_decay: act with an exponential moving average of the weights of this decay (None: the trained
+        weights act; see :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCIQLPolicy}
@@ -133,6 +135,7 @@ class GCIQL(OfflineGoalAlgorithm):
         device: th.device | str = "auto",
         seed: int | None = None,
         precision: str = "fp32",
+        ema_decay: float | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
@@ -168,6 +171,7 @@ class GCIQL(OfflineGoalAlgorithm):
             device=device,
             seed=seed,
             precision=precision,
+            ema_decay=ema_decay,
         )
         self.discount, self.tau, self.expectile, self.alpha = discount, tau, expectile, alpha
         self.actor_loss = actor_loss

@@ -144,6 +144,8 @@ class GCIVL(OfflineGoalAlgorithm):
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
         :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
+    :param ema_decay: act with an exponential moving average of the weights of this decay (None: the trained
+        weights act; see :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": GCIVLPolicy}
@@ -179,6 +181,7 @@ class GCIVL(OfflineGoalAlgorithm):
         device: th.device | str = "auto",
         seed: int | None = None,
         precision: str = "fp32",
+        ema_decay: float | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
@@ -212,6 +215,7 @@ class GCIVL(OfflineGoalAlgorithm):
             device=device,
             seed=seed,
             precision=precision,
+            ema_decay=ema_decay,
         )
         self.discount, self.tau, self.expectile, self.alpha = discount, tau, expectile, alpha
         if _init_setup_model:

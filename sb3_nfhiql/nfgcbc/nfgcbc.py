@@ -46,6 +46,8 @@ class NFGCBC(GCBC):
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
         :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
+    :param ema_decay: act with an exponential moving average of the weights of this decay (None: the trained
+        weights act; see :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFGCBCPolicy}
@@ -74,6 +76,7 @@ class NFGCBC(GCBC):
         device: th.device | str = "auto",
         seed: int | None = None,
         precision: str = "fp32",
+        ema_decay: float | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         super().__init__(
@@ -98,6 +101,7 @@ class NFGCBC(GCBC):
             device=device,
             seed=seed,
             precision=precision,
+            ema_decay=ema_decay,
             _init_setup_model=_init_setup_model,
         )
 

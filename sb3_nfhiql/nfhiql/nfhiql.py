@@ -68,6 +68,8 @@ class NFHIQL(OfflineGoalAlgorithm):
     :param seed: seed of everything random
     :param precision: ``"fp32"``, or ``"bf16"``: bfloat16 matmuls with float32 master weights (see
         :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
+    :param ema_decay: act with an exponential moving average of the weights of this decay (None: the trained
+        weights act; see :class:`~sb3_nfhiql.common.algorithm.offline_algorithm.OfflineGoalAlgorithm`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": NFHIQLPolicy}
@@ -108,6 +110,7 @@ class NFHIQL(OfflineGoalAlgorithm):
         device: th.device | str = "auto",
         seed: int | None = None,
         precision: str = "fp32",
+        ema_decay: float | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         check_open_unit(tau=tau, expectile=expectile)
@@ -144,6 +147,7 @@ class NFHIQL(OfflineGoalAlgorithm):
             device=device,
             seed=seed,
             precision=precision,
+            ema_decay=ema_decay,
         )
         self.discount, self.tau, self.expectile = discount, tau, expectile
         self.high_alpha, self.low_alpha = high_alpha, low_alpha

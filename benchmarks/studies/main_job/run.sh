@@ -22,6 +22,6 @@ for seed in $seeds; do
     run=$logs/nfhiql/pointmaze-medium-navigate-v0_1
     mkdir -p "$out/seed$seed"
     cp "$run/summary.json" "$run/evaluations.npz" "$run/progress.csv" "$out/seed$seed/"
-    python "$here/heldout.py" "$run/pointmaze-medium-navigate-v0.zip" "$seed" "$out/heldout.jsonl"
+    python benchmarks/heldout.py "$out/heldout.jsonl" "$run/pointmaze-medium-navigate-v0.zip" --seed "$seed"
     rm -rf "$data" "$logs"
 done

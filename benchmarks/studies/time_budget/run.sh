@@ -16,4 +16,4 @@ for seed in 0 1 2; do
     python "$train" hiql "$seed" 1000000 "$out" --minutes "$minutes"
     wait
 done
-python "$here/evaluate.py" "$out" "$here/rows.jsonl"
+python benchmarks/heldout.py "$here/rows.jsonl" --finished "$out"

@@ -33,4 +33,4 @@ for seed in 0 1 2; do
     done
     wait
 done
-python "$here/evaluate.py" "$out/best" "${ROWS:-$here/search_rows.jsonl}" --episodes "${EPISODES:-20}"
+python benchmarks/heldout.py "${ROWS:-$here/search_rows.jsonl}" --finished "$out/best" --episodes "${EPISODES:-20}"

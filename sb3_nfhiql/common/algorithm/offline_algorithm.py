@@ -23,7 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_nfhiql.common.algorithm import allocator
+from sb3_nfhiql.common.algorithm import allocator, averaging
 from sb3_nfhiql.common.checkpoints import save_util
 from sb3_nfhiql.common.data import sources
 from sb3_nfhiql.common.data.buffers import GoalRelabelSampler, GoalSampling
@@ -73,6 +73,9 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         ``torch.autocast`` to bfloat16 with float32 master weights, optimiser state and density algebra
         (:mod:`sb3_nfhiql.common.nn.precision`); refused on a device without bfloat16 hardware (a CPU needs
         AVX512-BF16 or AMX). Evaluation and ``predict`` always run in float32
+    :param ema_decay: act with an exponential moving average of the policy's weights (``averaged_policy``, this
+        decay after a warm-up: :mod:`~sb3_nfhiql.common.algorithm.averaging`) in ``predict``, evaluations and
+        exports, rather than with the trained weights; None: the trained weights act
     :param keep_freed_memory: on Linux/glibc and the CPU, keep freed memory in the process for reuse from the first
         gradient step on (:func:`sb3_nfhiql.common.algorithm.allocator.keep_freed_memory`, process-wide): the large
         temporaries of a step then stop page-faulting, 7-15% faster at the default sizes; the process keeps its
@@ -107,9 +110,11 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         device: th.device | str = "auto",
         seed: int | None = None,
         precision: str = "fp32",
+        ema_decay: float | None = None,
     ) -> None:
         check_matmul_precision(matmul_precision)
         check_precision(precision)
+        averaging.check_ema_decay(ema_decay)
         check_algorithm_arguments(
             learning_rate,
             batch_size, max_grad_norm, compile_losses, keep_freed_memory, tensorboard_log, policy_kwargs, verbose, seed
@@ -140,6 +145,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self.batch_size = int(batch_size)
         self.sampling = sampling
         self.precision = precision
+        self.ema_decay = None if ema_decay is None else float(ema_decay)
+        self.averaged_policy: Any | None = None
         self.max_grad_norm = max_grad_norm
         self.compile_losses = compile_losses
         self.matmul_precision = matmul_precision
@@ -179,6 +186,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             self.observation_space, self.action_space, self.lr_schedule, **self._policy_args()
         )
         self.policy = self.policy.to(self.device)
+        if self.ema_decay is not None:
+            self.averaged_policy = averaging.averaged_copy(self.policy)
         if isinstance(self.dataset, GoalDataset):
             # Resolved already: by __init__ (dataset_kwargs applied), or given to load() as it is.
             self._attach_dataset(self.dataset)
@@ -262,11 +271,30 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         return self._dataset_only_env
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "dataset", "sampler", "_dataset_only_env", "_loss_fn"]
+        # averaged_policy travels as a state dict when there is one, and is rebuilt from ema_decay at load
+        return [*super()._excluded_save_params(), "dataset", "sampler", "_dataset_only_env", "_loss_fn",
+                "averaged_policy"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The random streams travel too, so that load + learn(reset_num_timesteps=False) continues bit for bit.
-        return ["policy", "policy.optimizer"], ["sampler_rng_state", "torch_rng_state"]
+        averaged = [] if self.averaged_policy is None else ["averaged_policy"]
+        return ["policy", "policy.optimizer", *averaged], ["sampler_rng_state", "torch_rng_state"]
+
+    @property
+    def acting_policy(self) -> Any:
+        """The policy that acts (``predict``, evaluations, exports): ``averaged_policy`` with ``ema_decay``, else
+        ``policy``."""
+        return self.policy if self.averaged_policy is None else self.averaged_policy
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``, by :attr:`acting_policy` (the averaged weights when ``ema_decay`` is set)."""
+        return self.acting_policy.predict(observation, state, episode_start, deterministic)
 
     # ---- training ---------------------------------------------------------------------------------------
     def compute_losses(self, batch: Any) -> tuple[th.Tensor, dict[str, th.Tensor]]:
@@ -308,6 +336,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
         self._clip_and_step(loss)
         for online, target in self.target_networks():
             polyak_update(list(online.parameters()), list(target.parameters()), self.tau)
+        if self.averaged_policy is not None:
+            averaging.update_average(self.averaged_policy, self.policy, self.ema_decay, self.num_timesteps + 1)
         return info
 
     def _compile_pays(self, steps: int) -> bool:
@@ -390,6 +420,8 @@ class OfflineGoalAlgorithm(BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._maybe_compile(total_timesteps - self.num_timesteps)
+        if self.averaged_policy is not None:
+            averaging.restart_average(self.averaged_policy, self.policy, weights=self.num_timesteps == 0)
         callback.on_training_start(locals(), globals())
         self.policy.set_training_mode(True)
         info: dict[str, th.Tensor] = {}

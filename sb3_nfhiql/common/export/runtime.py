@@ -284,6 +284,12 @@ class SpecRunner:
         return np.stack([cls._sequential(layers, x if x.ndim == 2 else x[m]) for m, layers in enumerate(members)])
 
 
+def acting_policy(model: Any) -> Any:
+    """The policy that acts for ``model``: its ``acting_policy`` (the averaged weights of a model trained with
+    ``ema_decay``), else its ``policy``; a policy stands for itself."""
+    found = getattr(model, "acting_policy", None)
+    return found if found is not None else getattr(model, "policy", model)
+
 class NumpyPolicy(SpecRunner):
     """The exported policy, with SB3's ``predict`` (and, for hierarchical policies, the same per-env state as
     ``NFHIQLPolicy.predict``: re-plan on episode start, goal change or every ``subgoal_update_interval`` steps).
@@ -317,7 +323,7 @@ class NumpyPolicy(SpecRunner):
 
         :param model: an algorithm or its policy
         """
-        policy = getattr(model, "policy", model)
+        policy = acting_policy(model)
         exported = policy.numpy_spec(copy=False)
         if exported is None:
             raise ValueError(f"{type(policy).__name__}: no NumPy pass (its numpy_spec is None)")

@@ -23,8 +23,6 @@ for seed in ${SEEDS:-10 11}; do
         esac
     done
 done
-for model in "$out"/nfhiql_s*/model_*.zip; do
-    run=$(basename "$(dirname "$model")")
-    seed=$(sed -E 's/nfhiql_s([0-9]+).*/\1/' <<< "$run")
-    python benchmarks/studies/main_job/heldout.py "$model" "$seed" "$out/$run.selection.jsonl" --env-seed 5000
+for run in "$out"/nfhiql_s*/; do
+    python benchmarks/heldout.py "$out/$(basename "$run").selection.jsonl" "$run"model_*.zip --env-seed 5000
 done
