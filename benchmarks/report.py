@@ -97,7 +97,7 @@ def _main_job_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
         success = 100 * final["overall_success"]
         per_task = "/".join(f"{100 * final['success_by_task'][t]:.0f}" for t in TASKS)
         h = held.get(seed)
-        held_cell = f"{100 * h['overall']:.0f}" if h else "-"
+        held_cell = f"{100 * h['overall']:.0f} ({'/'.join(f'{100 * t:.0f}' for t in h['per_task'])})" if h else "-"
         overall.append(success)
         minutes.append(float(walls[str(seed)]) / 60)
         lines.append(f"| {seed} | {minutes[-1]:.1f} min | {success:.0f} | {per_task} | {held_cell} |")
@@ -128,11 +128,13 @@ def _main_job_best_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
 
 
 def main_job() -> str:
-    """``sb3-nfhiql train`` from a fresh clone, one row per seed: as published, then re-run with today's code."""
+    """``sb3-nfhiql train`` from a fresh clone, one row per seed: the current entry first, then the earlier ones as
+    published and re-run, and the studies of what limits it."""
     published, _ = _main_job_table(STUDIES / "main_job")
     rerun, _ = _main_job_table(STUDIES / "main_job" / "v0.6.0")
     old_code, _ = _main_job_table(STUDIES / "main_job" / "v0.4.9_today")
-    return ("**As published (0.4.8-0.4.9 code), fresh data cache:**\n\n" + "\n".join(published) + "\n"
+    return ("**As published (0.4.8-0.4.9 code), fresh data cache:**\n\n"
+            + "\n".join(published) + "\n"
             + _provenance("main_job") + "\n\n**The same command with 0.6.0's code (data cached, so ~1 min less):**\n\n"
             + "\n".join(rerun) + "\n" + _provenance("main_job/v0.6.0")
             + "\n\n**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical "
@@ -144,7 +146,52 @@ def main_job() -> str:
             + "\n" + _provenance("main_job/best_of_6k")
             + "\n\n**More steps in the same time: a cheaper step, 15 minutes of one core** (selection episodes, env "
             "seed 5000; each checkpoint and the final model):\n\n" + _faster_steps_table()
-            + "\n" + _provenance("main_job/faster_steps"))
+            + "\n" + _provenance("main_job/faster_steps")
+            + "\n\n**Averaged weights against the trained ones, the same run** (batch 128, 15 minutes of one core; "
+            "selection episodes, env seed 5000):\n\n" + _averaged_table() + "\n" + _provenance("main_job/averaged")
+            + "\n\n**A candidate: 8k steps with averaged weights** (`-n 8000 --eval-freq 4000 -params "
+            "ema_decay:0.999`, fresh data cache, 3 seeds: `@main` did not take it):\n\n"
+            + _candidate_table(STUDIES / "main_job" / "steps8k_averaged") + "\n"
+            + _provenance("main_job/steps8k_averaged"))
+
+
+def _candidate_table(study: pathlib.Path) -> str:
+    """A main-job candidate per seed: the wall time, the run's evaluations, and its final model on held-out
+    episodes with the averaged and with the trained weights acting."""
+    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
+    held = {(r["seed"], r["weights"]): r for name in ("heldout.jsonl", "heldout_trained.jsonl")
+            for r in _jsonl(study / name)}
+    lines = ["| seed | whole run | evaluations (steps) | held out, averaged weights (per task) "
+             "| held out, trained weights (per task) |", "|---|---|---|---|---|"]
+    for seed in sorted(int(s) for s in walls):
+        curve = np.load(study / f"seed{seed}" / "evaluations.npz")
+        evals = ", ".join(f"{100 * np.mean(v):.0f} ({t / 1000:g}k)"
+                          for t, v in zip(curve["timesteps"], curve["successes"]))
+        cells = [f"{100 * h['overall']:.0f} ({'/'.join(f'{100 * t:.0f}' for t in h['per_task'])})"
+                 if (h := held.get((seed, w))) else "-" for w in ("averaged", "trained")]
+        lines.append(f"| {seed} | {float(walls[str(seed)]) / 60:.1f} min | {evals} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _averaged_table() -> str:
+    """Per seed and weights (trained, each average): the success at every checkpoint of the run."""
+    rows = _jsonl(STUDIES / "main_job" / "averaged" / "rows.jsonl")
+    checkpoints = sorted({r["steps"] for r in rows if r["model"].split("_")[-1] != "final.zip"})
+    lines = ["| seed | weights | " + " | ".join(f"{s / 1000:g}k" for s in checkpoints)
+             + " | final (steps) | final per task (1-5) | largest drop |",
+             "|---|---|" + "---|" * (len(checkpoints) + 3)]
+    order = sorted({(r["seed"], r["weights"]) for r in rows}, key=lambda k: (k[0], k[1] != "trained", k[1]))
+    for seed, weights in order:
+        mine = {r["model"].split("_")[-1]: r for r in rows if (r["seed"], r["weights"]) == (seed, weights)}
+        final = mine["final.zip"]
+        curve = [100 * mine[f"{s}.zip"]["overall"] for s in checkpoints]
+        points = [*curve, 100 * final["overall"]]
+        drop = max(max(a - b for a, b in zip(points, points[1:])), 0)
+        per_task = "/".join(f"{100 * t:.0f}" for t in final["per_task"])
+        lines.append(f"| {seed} | {weights} | " + " | ".join(f"{v:.0f}" for v in curve)
+                     + f" | **{100 * final['overall']:.0f}** ({final['steps']:,}) | {per_task} | "
+                     f"{drop:.0f} |")
+    return "\n".join(lines)
 
 
 def _faster_steps_table() -> str:

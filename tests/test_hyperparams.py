@@ -178,7 +178,6 @@ _TUNED_CPU: dict[str, dict[str, Any]] = {
 # 0.4.9: pointmaze-medium's NF-HIQL ENV@cpu (and so ENV@main) gained a 3x256 context encoder in the high-level
 # flow (the 0.4.2 entry was kept as ENV@cpu-v0.4 until 0.6.0). pointmaze-large's ENV@cpu is the 0.4.2 one.
 # NF-HIQL's ENV@main trains 3k steps (4k before), evaluated every 1.5k.
-# 0.10.0: NF-HIQL's ENV@main trains 8k steps, evaluated every 4k, and acts with averaged weights (ema_decay 0.999).
 # 0.6.0: the archived presets left the files; an earlier entry is reproduced from its release tag.
 _CONTEXT_ENCODER_POLICY = (
     "dict(value_hidden=(256, 256, 256), "
@@ -216,8 +215,7 @@ def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
             out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
     if algo == "nfhiql":
         out[f"{ENV}@cpu"] = {**out[f"{ENV}@cpu"], "policy_kwargs": _CONTEXT_ENCODER_POLICY}
-    main = {"eval_episodes": 20,
-            **({"n_timesteps": 8000, "eval_freq": 4000, "ema_decay": 0.999} if algo == "nfhiql" else {})}
+    main = {"eval_episodes": 20, **({"n_timesteps": 3000, "eval_freq": 1500} if algo == "nfhiql" else {})}
     out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
     for env in MANIPULATION:
         out[f"{env}@cpu"] = {**out[env], **_MANIPULATION_STEPS, **_MANIPULATION_CPU[algo]}

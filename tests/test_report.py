@@ -23,7 +23,7 @@ def test_the_committed_record_is_what_the_report_prints() -> None:
 def test_a_table_follows_its_files(tmp_path, monkeypatch) -> None:
     studies = tmp_path / "studies"
     shutil.copytree(BENCHMARKS / "studies" / "main_job", studies / "main_job",
-                    ignore=shutil.ignore_patterns("steps6k", "*.png", "*.npz", "*.csv"))
+                    ignore=shutil.ignore_patterns("steps6k", "*.png", "*.csv"))
     monkeypatch.setattr(report, "STUDIES", studies)
     before = report.main_job()
     summary = studies / "main_job" / "seed1" / "summary.json"

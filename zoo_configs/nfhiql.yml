@@ -10,10 +10,10 @@
 #   also has a 3x256 context encoder (since 0.4.9: it solves the far task 3 more often).
 # An earlier version of an entry is reproduced from its release tag (`git checkout v0.4.9`): this file holds the
 #   entries to run today.
-# ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry cut to 8k steps, 2 evaluations, acting
-#   with averaged weights (ema_decay 0.999: the trained weights swing by 15-40 points between checkpoints, their
-#   average does not). Data generation, training and the evaluations fit in 15 minutes on a 2-core CPU
-#   (benchmarks/studies/main_job/).
+# ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry cut to 3k steps and 2 evaluations.
+#   Data generation, training and the evaluations fit in 15 minutes on a 2-core CPU, and at 3k steps this entry
+#   is at its early peak: 74-80% on 3 seeds, against 45-66% at 6k, before it climbs again. 8k steps with averaged
+#   weights (ema_decay 0.999) fit too and were no better: 48-81% held out (benchmarks/studies/main_job/).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 # cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
@@ -87,10 +87,9 @@ pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
 
 pointmaze-medium-navigate-v0@main:
   <<: *pointmaze-medium-cpu
-  n_timesteps: 8000
-  eval_freq: 4000
+  n_timesteps: 3000
+  eval_freq: 1500
   eval_episodes: 20
-  ema_decay: 0.999
 
 pointmaze-large-navigate-v0@cpu:
   <<: *pointmaze-large

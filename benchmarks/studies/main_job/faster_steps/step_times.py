@@ -1,8 +1,9 @@
-"""ms per NF-HIQL step of pointmaze-medium's ``@cpu`` entry and the two cheaper candidates, turn by turn in one
-process on one thread (synthetic data of pointmaze's widths, eager: the runs compile, which changes all three
-alike).
+"""ms per NF-HIQL step of pointmaze-medium's ``@cpu`` entry, the two cheaper candidates and the entry with
+averaged weights (``ema_decay``, the main job's since 0.10.0), turn by turn in one process on one thread
+(synthetic data of pointmaze's widths, eager: the runs compile, which changes all of them alike).
 
     OMP_NUM_THREADS=1 python benchmarks/studies/main_job/faster_steps/step_times.py [--rounds 4] [--steps 15]
+        [--threads 1]
 """
 
 import argparse
@@ -22,8 +23,9 @@ from step_limit import median_ms  # noqa: E402
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--rounds", type=int, default=4)
 parser.add_argument("--steps", type=int, default=15)
+parser.add_argument("--threads", type=int, default=1)
 args = parser.parse_args()
-th.set_num_threads(1)
+th.set_num_threads(args.threads)
 cls = get_algo("nfhiql")
 hp = read_hyperparams(default_config_path("nfhiql"), "pointmaze-medium-navigate-v0", cls, "cpu")
 base = {k: v for k, v in hp.algo_kwargs.items() if k not in ("dataset_kwargs", "compile_losses")}
@@ -32,7 +34,8 @@ smaller = {**pk, "high_actor_kwargs": {**pk["high_actor_kwargs"], "n_couplings":
                                        "context_encoder": (256, 256)},
            "low_actor_kwargs": {**pk["low_actor_kwargs"], "hidden": (128, 128)}}
 candidates = {"@cpu entry": {}, "batch 128": {"batch_size": 128},
-              "batch 128, smaller flows": {"batch_size": 128, "policy_kwargs": smaller}}
+              "batch 128, smaller flows": {"batch_size": 128, "policy_kwargs": smaller},
+              "@cpu entry, averaged weights": {"ema_decay": 0.999}}
 data = synthetic_dataset(2, 2)
 models = {}
 for name, change in candidates.items():
