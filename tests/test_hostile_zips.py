@@ -224,3 +224,26 @@ def test_every_constructor_argument_is_checked_or_harmless(value) -> None:
                 model.learn(1)
             except NonFiniteError:
                 pass
+
+
+def test_averaged_weights_and_ema_decay_must_agree(saved, tmp_path) -> None:
+    """``ema_decay`` says whether the zip holds ``averaged_policy.pth``; a zip where they disagree is refused in one
+    line before SB3's loader fails on the missing (or extra) state dict."""
+    claims = tmp_path / "claims.zip"
+    rewrite(saved, claims, data_edit=lambda d: d.__setitem__("ema_decay", 0.99), manifest_edit=forge)
+    assert "entry 'ema_decay' is 0.99, so expected an averaged_policy.pth, found none" in refused_in_one_line(claims)
+    averaged = tmp_path / "averaged.zip"
+    small_model(point_dataset(num_episodes=4), ema_decay=0.9).learn(2).save(averaged)
+    stripped = tmp_path / "stripped.zip"
+    with zipfile.ZipFile(averaged) as zin, zipfile.ZipFile(stripped, "w") as zout:
+        for item in zin.infolist():
+            if item.filename != "averaged_policy.pth":
+                zout.writestr(item, zin.read(item.filename))
+    assert "expected an averaged_policy.pth, found none" in refused_in_one_line(stripped)
+    extra = tmp_path / "extra.zip"
+    with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(averaged) as za, zipfile.ZipFile(extra, "w") as zout:
+        for item in zin.infolist():
+            zout.writestr(item, zin.read(item.filename))
+        zout.writestr("averaged_policy.pth", za.read("averaged_policy.pth"))
+    assert "entry 'ema_decay' is None, so expected no averaged_policy.pth, found one" in refused_in_one_line(extra)
+    assert NFHIQL.load(averaged).averaged_policy is not None

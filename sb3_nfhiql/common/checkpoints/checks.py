@@ -162,9 +162,17 @@ def _check_network_size(where: str, zf: zipfile.ZipFile, probe: Any, rebuilt: di
         ) from None
     tensors = list(policy.state_dict().values())
     declared = sum(t.numel() * t.element_size() for t in tensors)
-    stored = zf.getinfo("policy.pth").file_size
-    if declared > stored:
+    averaged = "averaged_policy.pth" in zf.namelist()
+    if averaged != (probe.ema_decay is not None):
         raise CheckpointError(
-            f"{where}: its policy_kwargs declare networks of {sum(t.numel() for t in tensors):,} values "
-            f"({declared:,} bytes), more than its policy.pth holds ({stored:,} bytes); refusing to allocate them"
+            f"{where}: entry 'ema_decay' is {probe.ema_decay!r}, so expected "
+            f"{'an' if probe.ema_decay is not None else 'no'} averaged_policy.pth, found "
+            f"{'one' if averaged else 'none'}"
         )
+    for entry in ("policy.pth", "averaged_policy.pth") if averaged else ("policy.pth",):
+        stored = zf.getinfo(entry).file_size
+        if declared > stored:
+            raise CheckpointError(
+                f"{where}: its policy_kwargs declare networks of {sum(t.numel() for t in tensors):,} values "
+                f"({declared:,} bytes), more than its {entry} holds ({stored:,} bytes); refusing to allocate them"
+            )
