@@ -155,6 +155,21 @@ def main_job() -> str:
             + _provenance("main_job/steps8k_averaged"))
 
 
+def _averaged_cell(study_link: str) -> tuple[str, str, str, str]:
+    """The summary's row on averaged weights: each seed's range over its checkpoints from 5k steps on."""
+    rows = [r for r in _jsonl(STUDIES / "main_job" / "averaged" / "rows.jsonl") if r["steps"] >= 5000]
+    spans = []
+    for weights in ("trained", "average, decay 0.999"):
+        per_seed = []
+        for seed in sorted({r["seed"] for r in rows}):
+            values = [100 * r["overall"] for r in rows if (r["seed"], r["weights"]) == (seed, weights)]
+            per_seed.append(f"{min(values):.0f}-{max(values):.0f}")
+        spans.append(f"{weights.split(',')[0]} {' / '.join(per_seed)}")
+    return ("Averaged weights (`ema_decay`) against the trained ones, NF-HIQL, one run per seed",
+            "fewer collapses between checkpoints; the far task and the main job's dip stay",
+            "success from 5k steps on, per seed: " + "; ".join(spans), study_link)
+
+
 def _candidate_table(study: pathlib.Path) -> str:
     """A main-job candidate per seed: the wall time, the run's evaluations, and its final model on held-out
     episodes with the averaged and with the trained weights acting."""
@@ -385,6 +400,7 @@ def summary() -> str:
                           f"HIQL {_mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
     _, published = _main_job_table(STUDIES / "main_job")
     _, today = _main_job_table(STUDIES / "main_job" / "v0.6.0")
+    cells.append(_averaged_cell(link("main_job/averaged")))
     cells.append(("The main job, `sb3-nfhiql train` (under 8 minutes)", "target (>= 85%, no task at 0) not met",
                   f"{_mean_std(today)} today ({_mean_std(published)} as published; 0.4.9's code re-run today "
                   "gives today's figure)",
