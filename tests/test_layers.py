@@ -117,7 +117,7 @@ def test_names_before_the_common_split_import_as_the_modules_they_became() -> No
     pickled = pickle.dumps(GoalSampling(discount=0.5), protocol=0).replace(b"common.data.buffers", b"common.buffers")
     assert b"common.buffers" in pickled and pickle.loads(pickled) == GoalSampling(discount=0.5)
     # Every module of the split has its old name; modules added after it (no older name to keep) are listed.
-    added_since = {"sb3_nfhiql.common.algorithm.averaging"}
+    added_since = {"sb3_nfhiql.common.algorithm.averaging", "sb3_nfhiql.common.algorithm.update"}
     assert set(MOVED.values()) | added_since == {m for m in _module_graph() if m.startswith("sb3_nfhiql.common.")
                                                  and m.count(".") == 3}
 

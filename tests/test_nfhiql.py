@@ -139,7 +139,7 @@ def test_compiled_losses_match_eager(small_point_dataset) -> None:
 
 
 def test_compile_by_default_only_where_it_pays(small_point_dataset) -> None:
-    from sb3_nfhiql.common.algorithm.offline_algorithm import COMPILE_MAX_CPU_ACTIVATION, COMPILE_MIN_STEPS
+    from sb3_nfhiql.common.algorithm.update import COMPILE_MAX_CPU_ACTIVATION, COMPILE_MIN_STEPS
 
     small = small_model(small_point_dataset)  # batch 64, 64-wide layers: per-op overhead dominates
     assert small._compile_pays(COMPILE_MIN_STEPS) and not small._compile_pays(COMPILE_MIN_STEPS - 1)

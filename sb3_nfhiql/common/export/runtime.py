@@ -290,6 +290,7 @@ def acting_policy(model: Any) -> Any:
     found = getattr(model, "acting_policy", None)
     return found if found is not None else getattr(model, "policy", model)
 
+
 class NumpyPolicy(SpecRunner):
     """The exported policy, with SB3's ``predict`` (and, for hierarchical policies, the same per-env state as
     ``NFHIQLPolicy.predict``: re-plan on episode start, goal change or every ``subgoal_update_interval`` steps).
