@@ -28,6 +28,15 @@ sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests 
 
 from ogbench_parity import last_three  # noqa: E402
 from ogbench_parity import table as parity_table  # noqa: E402
+from record_cells import jsonl, mean_std  # noqa: E402
+from report_main_job import (  # noqa: E402
+    averaged_spans,
+    averaged_table,
+    best_model_table,
+    candidate_table,
+    faster_steps_table,
+    seeds_table,
+)
 from value_reference import corner_margin  # noqa: E402
 
 from sb3_nfhiql.algos import ALGO_PATHS, display_name  # noqa: E402
@@ -36,7 +45,6 @@ from compare import _drop, _drop_difference, _interval  # noqa: E402
 
 STUDIES = HERE / "studies"
 RECORD = HERE / "README.md"
-TASKS = ("1", "2", "3", "4", "5")
 NAMES = {name: display_name(name) for name in ALGO_PATHS}
 
 
@@ -44,11 +52,6 @@ def _provenance(study: str) -> str:
     meta = json.loads((STUDIES / study / "study.json").read_text())
     return (f"\n*{meta['machine']}; commit `{meta['commit']}`; seeds {meta['seeds']}.* "
             f"Reproduce: `{meta['command']}` ([{study}](studies/{study}/)).")
-
-
-def _mean_std(values: list[float], sign: str = "") -> str:
-    sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return f"{statistics.mean(values):{sign}.1f} ± {sd:.1f}"
 
 
 def _runs(path: pathlib.Path) -> list[dict[str, Any]]:
@@ -61,16 +64,12 @@ def _runs(path: pathlib.Path) -> list[dict[str, Any]]:
     return [r for r in latest.values() if r.get("status") == "ok" and r.get("success")]
 
 
-def _jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
-
-
 def _budget_rows() -> list[dict[str, Any]]:
-    return _jsonl(STUDIES / "time_budget" / "rows.jsonl")
+    return jsonl(STUDIES / "time_budget" / "rows.jsonl")
 
 
 def _value_rows() -> list[dict[str, Any]]:
-    return [r for path in sorted((STUDIES / "value_reference").glob("*.jsonl")) for r in _jsonl(path)]
+    return [r for path in sorted((STUDIES / "value_reference").glob("*.jsonl")) for r in jsonl(path)]
 
 
 def _data_figures(regime: str) -> dict[tuple[str, float], list[float]]:
@@ -86,144 +85,29 @@ def _last_three(row: dict[str, Any]) -> tuple[float, np.ndarray]:
 
 
 # ---- the tables ---------------------------------------------------------------------------------------------
-def _main_job_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
-    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
-    held_file = study / "heldout.jsonl"
-    held = {r["seed"]: r for r in map(json.loads, held_file.read_text().splitlines())} if held_file.exists() else {}
-    lines = ["| seed | whole run | success | per task (1-5) | held-out episodes |", "|---|---|---|---|---|"]
-    overall, minutes = [], []
-    for seed in sorted(int(s) for s in walls):
-        final = json.loads((study / f"seed{seed}" / "summary.json").read_text())["final_eval"]
-        success = 100 * final["overall_success"]
-        per_task = "/".join(f"{100 * final['success_by_task'][t]:.0f}" for t in TASKS)
-        h = held.get(seed)
-        held_cell = f"{100 * h['overall']:.0f} ({'/'.join(f'{100 * t:.0f}' for t in h['per_task'])})" if h else "-"
-        overall.append(success)
-        minutes.append(float(walls[str(seed)]) / 60)
-        lines.append(f"| {seed} | {minutes[-1]:.1f} min | {success:.0f} | {per_task} | {held_cell} |")
-    lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min | {_mean_std(overall)} | | |")
-    return lines, overall
-
-
-def _main_job_best_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
-    """The main job trained longer with its best model kept: per seed, the wall time, the best of the run's
-    evaluations (its step), and the best and the last model on held-out episodes (``heldout.jsonl``)."""
-    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
-    held = {(r["seed"], r["model"] == "best_model.zip"): r
-            for r in map(json.loads, (study / "heldout.jsonl").read_text().splitlines())}
-    lines = ["| seed | whole run | best evaluation (step) | held out: best model | per task (1-5) "
-             "| held out: last model |", "|---|---|---|---|---|---|"]
-    scores, last, minutes = [], [], []
-    for seed in sorted(int(s) for s in walls):
-        best = json.loads((study / f"seed{seed}" / "summary.json").read_text())["best_eval"]
-        h = held[seed, True]
-        scores.append(100 * h["overall"])
-        last.append(100 * held[seed, False]["overall"])
-        minutes.append(float(walls[str(seed)]) / 60)
-        per_task = "/".join(f"{100 * t:.0f}" for t in h["per_task"])
-        lines.append(f"| {seed} | {minutes[-1]:.1f} min | {100 * best['success']:.0f} ({best['timestep']:,}) | "
-                     f"**{scores[-1]:.0f}** | {per_task} | {last[-1]:.0f} |")
-    lines.append(f"| mean ± std | {statistics.mean(minutes):.1f} min | | {_mean_std(scores)} | | {_mean_std(last)} |")
-    return lines, scores
-
-
 def main_job() -> str:
     """``sb3-nfhiql train`` from a fresh clone, one row per seed: the current entry first, then the earlier ones as
     published and re-run, and the studies of what limits it."""
-    published, _ = _main_job_table(STUDIES / "main_job")
-    rerun, _ = _main_job_table(STUDIES / "main_job" / "v0.6.0")
-    old_code, _ = _main_job_table(STUDIES / "main_job" / "v0.4.9_today")
-    return ("**As published (0.4.8-0.4.9 code), fresh data cache:**\n\n"
-            + "\n".join(published) + "\n"
-            + _provenance("main_job") + "\n\n**The same command with 0.6.0's code (data cached, so ~1 min less):**\n\n"
-            + "\n".join(rerun) + "\n" + _provenance("main_job/v0.6.0")
-            + "\n\n**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical "
-            "to 0.6.0's seed 0: the code did not move the figure, the machine's arithmetic did):\n\n"
-            + "\n".join(old_code) + "\n" + _provenance("main_job/v0.4.9_today")
-            + "\n\n**Trained to 6k steps, the best of 4 evaluations kept** (`best_model.zip`; the first 3k steps are "
-            "the main job's own, step for step):\n\n"
-            + "\n".join(_main_job_best_table(STUDIES / "main_job" / "best_of_6k")[0])
-            + "\n" + _provenance("main_job/best_of_6k")
-            + "\n\n**More steps in the same time: a cheaper step, 15 minutes of one core** (selection episodes, env "
-            "seed 5000; each checkpoint and the final model):\n\n" + _faster_steps_table()
-            + "\n" + _provenance("main_job/faster_steps")
-            + "\n\n**Averaged weights against the trained ones, the same run** (batch 128, 15 minutes of one core; "
-            "selection episodes, env seed 5000):\n\n" + _averaged_table() + "\n" + _provenance("main_job/averaged")
-            + "\n\n**A candidate: 8k steps with averaged weights** (`-n 8000 --eval-freq 4000 -params "
-            "ema_decay:0.999`, fresh data cache, 3 seeds: `@main` did not take it):\n\n"
-            + _candidate_table(STUDIES / "main_job" / "steps8k_averaged") + "\n"
-            + _provenance("main_job/steps8k_averaged"))
-
-
-def _averaged_cell(study_link: str) -> tuple[str, str, str, str]:
-    """The summary's row on averaged weights: each seed's range over its checkpoints from 5k steps on."""
-    rows = [r for r in _jsonl(STUDIES / "main_job" / "averaged" / "rows.jsonl") if r["steps"] >= 5000]
-    spans = []
-    for weights in ("trained", "average, decay 0.999"):
-        per_seed = []
-        for seed in sorted({r["seed"] for r in rows}):
-            values = [100 * r["overall"] for r in rows if (r["seed"], r["weights"]) == (seed, weights)]
-            per_seed.append(f"{min(values):.0f}-{max(values):.0f}")
-        spans.append(f"{weights.split(',')[0]} {' / '.join(per_seed)}")
-    return ("Averaged weights (`ema_decay`) against the trained ones, NF-HIQL, one run per seed",
-            "fewer collapses between checkpoints; the far task and the main job's dip stay",
-            "success from 5k steps on, per seed: " + "; ".join(spans), study_link)
-
-
-def _candidate_table(study: pathlib.Path) -> str:
-    """A main-job candidate per seed: the wall time, the run's evaluations, and its final model on held-out
-    episodes with the averaged and with the trained weights acting."""
-    walls = dict(re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text()))
-    held = {(r["seed"], r["weights"]): r for name in ("heldout.jsonl", "heldout_trained.jsonl")
-            for r in _jsonl(study / name)}
-    lines = ["| seed | whole run | evaluations (steps) | held out, averaged weights (per task) "
-             "| held out, trained weights (per task) |", "|---|---|---|---|---|"]
-    for seed in sorted(int(s) for s in walls):
-        curve = np.load(study / f"seed{seed}" / "evaluations.npz")
-        evals = ", ".join(f"{100 * np.mean(v):.0f} ({t / 1000:g}k)"
-                          for t, v in zip(curve["timesteps"], curve["successes"]))
-        cells = [f"{100 * h['overall']:.0f} ({'/'.join(f'{100 * t:.0f}' for t in h['per_task'])})"
-                 if (h := held.get((seed, w))) else "-" for w in ("averaged", "trained")]
-        lines.append(f"| {seed} | {float(walls[str(seed)]) / 60:.1f} min | {evals} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def _averaged_table() -> str:
-    """Per seed and weights (trained, each average): the success at every checkpoint of the run."""
-    rows = _jsonl(STUDIES / "main_job" / "averaged" / "rows.jsonl")
-    checkpoints = sorted({r["steps"] for r in rows if r["model"].split("_")[-1] != "final.zip"})
-    lines = ["| seed | weights | " + " | ".join(f"{s / 1000:g}k" for s in checkpoints)
-             + " | final (steps) | final per task (1-5) | largest drop |",
-             "|---|---|" + "---|" * (len(checkpoints) + 3)]
-    order = sorted({(r["seed"], r["weights"]) for r in rows}, key=lambda k: (k[0], k[1] != "trained", k[1]))
-    for seed, weights in order:
-        mine = {r["model"].split("_")[-1]: r for r in rows if (r["seed"], r["weights"]) == (seed, weights)}
-        final = mine["final.zip"]
-        curve = [100 * mine[f"{s}.zip"]["overall"] for s in checkpoints]
-        points = [*curve, 100 * final["overall"]]
-        drop = max(max(a - b for a, b in zip(points, points[1:])), 0)
-        per_task = "/".join(f"{100 * t:.0f}" for t in final["per_task"])
-        lines.append(f"| {seed} | {weights} | " + " | ".join(f"{v:.0f}" for v in curve)
-                     + f" | **{100 * final['overall']:.0f}** ({final['steps']:,}) | {per_task} | "
-                     f"{drop:.0f} |")
-    return "\n".join(lines)
-
-
-def _faster_steps_table() -> str:
-    """Per candidate and seed: the steps reached in the budget and the success at each checkpoint."""
-    path = STUDIES / "main_job" / "faster_steps" / "rows.jsonl"
-    rows = [json.loads(line) for line in path.read_text().splitlines()]
-    lines = ["| candidate | seed | steps in 15 min | 5k | 10k | 15k | final | final per task (1-5) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for cand, seed in sorted({(r["candidate"], r["seed"]) for r in rows}):
-        mine = {r["model"]: r for r in rows if (r["candidate"], r["seed"]) == (cand, seed)}
-        final = mine["model_final.zip"]
-        cells = [f"{100 * mine[f'model_{k}_steps.zip']['overall']:.0f}" if f"model_{k}_steps.zip" in mine else "-"
-                 for k in (5000, 10000, 15000)]
-        per_task = "/".join(f"{100 * t:.0f}" for t in final["per_task"])
-        lines.append(f"| {cand} | {seed} | {final['steps']:,} | " + " | ".join(cells)
-                     + f" | **{100 * final['overall']:.0f}** | {per_task} |")
-    return "\n".join(lines)
+    study = STUDIES / "main_job"
+    parts = [
+        ("**As published (0.4.8-0.4.9 code), fresh data cache:**", "\n".join(seeds_table(study)[0]), "main_job"),
+        ("**The same command with 0.6.0's code (data cached, so ~1 min less):**",
+         "\n".join(seeds_table(study / "v0.6.0")[0]), "main_job/v0.6.0"),
+        ("**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical to 0.6.0's "
+         "seed 0: the code did not move the figure, the machine's arithmetic did):",
+         "\n".join(seeds_table(study / "v0.4.9_today")[0]), "main_job/v0.4.9_today"),
+        ("**Trained to 6k steps, the best of 4 evaluations kept** (`best_model.zip`; the first 3k steps are the main "
+         "job's own, step for step):", "\n".join(best_model_table(study / "best_of_6k")), "main_job/best_of_6k"),
+        ("**More steps in the same time: a cheaper step, 15 minutes of one core** (selection episodes, env seed "
+         "5000; each checkpoint and the final model):", faster_steps_table(study / "faster_steps"),
+         "main_job/faster_steps"),
+        ("**Averaged weights against the trained ones, the same run** (batch 128, 15 minutes of one core; "
+         "selection episodes, env seed 5000):", averaged_table(study / "averaged"), "main_job/averaged"),
+        ("**A candidate: 8k steps with averaged weights** (`-n 8000 --eval-freq 4000 -params ema_decay:0.999`, "
+         "fresh data cache, 3 seeds: `@main` did not take it):", candidate_table(study / "steps8k_averaged"),
+         "main_job/steps8k_averaged"),
+    ]
+    return "\n\n".join(f"{title}\n\n{table}\n{_provenance(name)}" for title, table, name in parts)
 
 
 def learning() -> str:
@@ -236,7 +120,7 @@ def learning() -> str:
             figures = [_last_three(r) for r in rows if r["algo"] == algo]
             per_task = np.mean([t for _, t in figures], axis=0)
             cells = " | ".join(f"{v:.0f}" for v in per_task)
-            lines.append(f"| {label} | {NAMES[algo]} | {_mean_std([o for o, _ in figures])} | {cells} |")
+            lines.append(f"| {label} | {NAMES[algo]} | {mean_std([o for o, _ in figures])} | {cells} |")
     return "\n".join(lines) + "\n" + _provenance("data_efficiency")
 
 
@@ -296,17 +180,15 @@ def value_reference() -> str:
             margins = [corner_margin(r["values"]) for r in sorted(rows, key=lambda r: r["seed"])
                        if (r["side"], r["algo"], r["step"]) == (side, algo, step)]
             each = ", ".join(f"{m:+.1f}" for m in margins)
-            cells.append(f"{_mean_std(margins, '+')} ({each})" if margins else "-")
+            cells.append(f"{mean_std(margins, '+')} ({each})" if margins else "-")
         if any(c != "-" for c in cells):
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n" + _provenance("value_reference")
 
 
-def time_budget() -> str:
-    """NF-HIQL and HIQL after the same minutes of training, one core each."""
-    rows = _budget_rows()
-    if not rows:
-        return "*Not measured yet.*\n" + _provenance("time_budget")
+def _budget_table(rows: list[dict[str, Any]]) -> list[str]:
+    """Per method: the steps each seed reached in its minutes, its final model on held-out episodes, and the gap
+    NF-HIQL - HIQL with its bootstrap interval."""
     lines = ["| method | minutes | steps reached (per seed) | success, held out (per seed) | mean ± std | "
              "per task (mean) |", "|---|---|---|---|---|---|"]
     for algo in ("nfhiql", "hiql"):
@@ -318,12 +200,20 @@ def time_budget() -> str:
         success = [100 * r["overall"] for r in mine]
         per_task = "/".join(f"{v:.0f}" for v in 100 * np.mean([r["per_task"] for r in mine], axis=0))
         lines.append(f"| {NAMES[algo]} | {minutes} | {steps} | {', '.join(f'{v:.0f}' for v in success)} | "
-                     f"{_mean_std(success)} | {per_task} |")
+                     f"{mean_std(success)} | {per_task} |")
     groups = [[100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")]
     if all(groups):
         gap = statistics.mean(groups[0]) - statistics.mean(groups[1])
         lines.append(f"\nNF-HIQL - HIQL: {gap:+.1f} points {_interval(groups, _drop)} (bootstrap 95% over seeds).")
-    return "\n".join(lines) + "\n" + _provenance("time_budget")
+    return lines
+
+
+def time_budget() -> str:
+    """NF-HIQL and HIQL, each its shipped entry, after the same minutes of training, one core each."""
+    rows = _budget_rows()
+    if not rows:
+        return "*Not measured yet.*\n" + _provenance("time_budget")
+    return "\n".join(_budget_table(rows)) + "\n" + _provenance("time_budget")
 
 
 def parity() -> str:
@@ -331,7 +221,7 @@ def parity() -> str:
     folders = sorted(path.parent for path in (STUDIES / "ogbench_parity").glob("*/runs.jsonl"))
     lines = []
     for folder in folders:
-        lines += [*parity_table(_jsonl(folder / "runs.jsonl"), _jsonl(folder / "other_runs.jsonl")), ""]
+        lines += [*parity_table(jsonl(folder / "runs.jsonl"), jsonl(folder / "other_runs.jsonl")), ""]
     if not lines:
         return "*Not measured yet.*\n" + _provenance("ogbench_parity")
     return "\n".join(lines).rstrip() + "\n" + _provenance("ogbench_parity")
@@ -364,8 +254,8 @@ def manipulation() -> str:
             drop = (f"{statistics.mean(full) - statistics.mean(half):+.1f} {_interval([full, half], _drop)}"
                     if half else "-")
             per_task = " | ".join(f"{v:.0f}" for v in np.mean([t for _, t in figures[1.0]], axis=0))
-            lines.append(f"| {NAMES[algo]} | {_mean_std(full)} (n={len(full)}) | "
-                         + (f"{_mean_std(half)} (n={len(half)})" if half else "-") + f" | {drop} | {per_task} |")
+            lines.append(f"| {NAMES[algo]} | {mean_std(full)} (n={len(full)}) | "
+                         + (f"{mean_std(half)} (n={len(half)})" if half else "-") + f" | {drop} | {per_task} |")
         if missing:
             lines.append(("\n" if rows else "") + f"Still to run (finished runs at 100% + 50%): {', '.join(missing)}.")
         lines.append("")
@@ -380,8 +270,8 @@ def summary() -> str:
                for key, values in _data_figures(regime).items()}
     mean = statistics.mean
     cells.append(("Success at 50k steps, 1000 episodes", "NF-HIQL ahead",
-                  f"NF-HIQL {_mean_std(figures['full1000', 'nfhiql', 1.0])}, "
-                  f"HIQL {_mean_std(figures['full1000', 'hiql', 1.0])}", link("data_efficiency")))
+                  f"NF-HIQL {mean_std(figures['full1000', 'nfhiql', 1.0])}, "
+                  f"HIQL {mean_std(figures['full1000', 'hiql', 1.0])}", link("data_efficiency")))
     drops = {(r, a): mean(figures[r, a, 1.0]) - mean(figures[r, a, 0.5])
              for r in ("full1000", "scarce100") for a in ("nfhiql", "hiql")}
     cells.append(("Half the data (1000 -> 500 / 100 -> 50 episodes): the paper's claim",
@@ -396,13 +286,15 @@ def summary() -> str:
         if by["nfhiql"] and by["hiql"]:
             ahead = "NF-HIQL" if mean(by["nfhiql"]) > mean(by["hiql"]) else "HIQL"
             cells.append(("15 minutes of training each, one core", f"{ahead} ahead",
-                          f"NF-HIQL {_mean_std(by['nfhiql'])} ({steps['nfhiql']:,.0f} steps), "
-                          f"HIQL {_mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
-    _, published = _main_job_table(STUDIES / "main_job")
-    _, today = _main_job_table(STUDIES / "main_job" / "v0.6.0")
-    cells.append(_averaged_cell(link("main_job/averaged")))
+                          f"NF-HIQL {mean_std(by['nfhiql'])} ({steps['nfhiql']:,.0f} steps), "
+                          f"HIQL {mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
+    _, published = seeds_table(STUDIES / "main_job")
+    _, today = seeds_table(STUDIES / "main_job" / "v0.6.0")
+    cells.append(("Averaged weights (`ema_decay`) against the trained ones, NF-HIQL, one run per seed",
+                  "fewer collapses between checkpoints; the far task and the main job's dip stay",
+                  averaged_spans(STUDIES / "main_job" / "averaged"), link("main_job/averaged")))
     cells.append(("The main job, `sb3-nfhiql train` (under 8 minutes)", "target (>= 85%, no task at 0) not met",
-                  f"{_mean_std(today)} today ({_mean_std(published)} as published; 0.4.9's code re-run today "
+                  f"{mean_std(today)} today ({mean_std(published)} as published; 0.4.9's code re-run today "
                   "gives today's figure)",
                   link("main_job")))
     rows = _value_rows()
@@ -413,9 +305,9 @@ def summary() -> str:
         if margin["ours"] and margin["ogbench"]:
             cells.append(("Task 3's dead-end corner: our bug or the method's?", "the method's: OGBench's HIQL "
                           "learns the same value error", f"corner - better exit at {last // 1000}k steps: ours "
-                          f"{_mean_std(margin['ours'], '+')}, OGBench {_mean_std(margin['ogbench'], '+')}",
+                          f"{mean_std(margin['ours'], '+')}, OGBench {mean_std(margin['ogbench'], '+')}",
                           link("value_reference")))
-    parity_runs = [r for path in sorted((STUDIES / "ogbench_parity").glob("*/runs.jsonl")) for r in _jsonl(path)]
+    parity_runs = [r for path in sorted((STUDIES / "ogbench_parity").glob("*/runs.jsonl")) for r in jsonl(path)]
     for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in parity_runs):
         finals = {side: [last_three(r["curve"]) for r in parity_runs
                          if (r["env"], r["algo"], r["side"]) == (env, algo, side)] for side in ("ours", "ogbench")}
@@ -431,10 +323,10 @@ def summary() -> str:
                       else f"ours {'ahead' if gap > 0 else 'behind'} by more than the seeds' spread")
         cells.append((f"{NAMES[algo]} on {env} beside OGBench's JAX {NAMES[algo]} (same data, sizes, {steps // 1000}k "
                       "steps, episodes)", answer,
-                      f"last three evaluations: ours {_mean_std(finals['ours'])} (n={len(finals['ours'])}), "
-                      f"OGBench {_mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
+                      f"last three evaluations: ours {mean_std(finals['ours'])} (n={len(finals['ours'])}), "
+                      f"OGBench {mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
                       link("ogbench_parity")))
-    for run in (r for path in sorted((STUDIES / "ogbench_parity").glob("*/other_runs.jsonl")) for r in _jsonl(path)):
+    for run in (r for path in sorted((STUDIES / "ogbench_parity").glob("*/other_runs.jsonl")) for r in jsonl(path)):
         curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
                       curve, link("ogbench_parity")))

@@ -1,0 +1,34 @@
+"""How the results record writes a figure: one helper per kind of cell, shared by every table of ``report.py``."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import re
+import statistics
+from collections.abc import Sequence
+from typing import Any
+
+TASKS = ("1", "2", "3", "4", "5")
+
+
+def mean_std(values: Sequence[float], sign: str = "") -> str:
+    """``mean ± std`` over seeds, one decimal (std 0 for a single value); ``sign="+"`` signs the mean."""
+    sd = statistics.stdev(values) if len(values) > 1 else 0.0
+    return f"{statistics.mean(values):{sign}.1f} ± {sd:.1f}"
+
+
+def task_cell(fractions: Sequence[float]) -> str:
+    """Success per task as whole percentages, ``100/100/5/0/95``."""
+    return "/".join(f"{100 * t:.0f}" for t in fractions)
+
+
+def jsonl(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The rows of a ``.jsonl`` file; none when it does not exist (a study not run yet)."""
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+
+
+def wall_times(study: pathlib.Path) -> dict[int, float]:
+    """``seed -> seconds`` of each run that exited 0, from the study's ``wall_times.txt``."""
+    found = re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text())
+    return {int(seed): float(seconds) for seed, seconds in found}
