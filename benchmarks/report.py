@@ -13,6 +13,7 @@ study's ``study.json`` (the commit, machine, seeds and command behind it). Nothi
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import pathlib
 import re
@@ -216,6 +217,36 @@ def time_budget() -> str:
     return "\n".join(_budget_table(rows)) + "\n" + _provenance("time_budget")
 
 
+def budget_search() -> str:
+    """The same under a search per method with the time objective: each study's trials, its best trial, and that
+    entry trained on the comparison seeds and scored on held-out episodes."""
+    folder = STUDIES / "time_budget" / "search"
+    lines = ["| method | trials: success on tuning episodes (steps) | best trial | what it drew |", "|---|---|---|---|"]
+    for algo in ("nfhiql", "hiql"):
+        path = folder / algo / "trials.csv"
+        if not path.exists():
+            continue
+        with path.open() as f:
+            trials = [t for t in csv.DictReader(f) if t["state"] == "COMPLETE"]
+        best = max(trials, key=lambda t: float(t["success"]))
+        drawn = ", ".join(f"{k.removeprefix('param:')} {_short(v)}" for k, v in best.items() if k.startswith("param:"))
+        each = ", ".join(f"{100 * float(t['success']):.0f} ({int(t['steps']) / 1000:.1f}k)" for t in trials)
+        lines.append(f"| {NAMES[algo]} | {each} | {best['trial']} | {drawn} |")
+    rows = jsonl(folder / "rows.jsonl")
+    lines += ["", "Each best entry trained again on seeds 0-2 for the same minutes, held-out episodes:", "",
+              *(_budget_table(rows) if rows else ["*Not run yet.*"])]
+    return "\n".join(lines) + "\n" + _provenance("time_budget/search")
+
+
+def _short(value: str) -> str:
+    """A sampled value as the table prints it: numbers to 3 significant digits."""
+    try:
+        number = float(value)
+    except ValueError:
+        return value
+    return f"{number:.3g}"
+
+
 def parity() -> str:
     """Ours beside OGBench's JAX agents on the manipulation tasks: same data, sizes, settings, steps, episodes."""
     folders = sorted(path.parent for path in (STUDIES / "ogbench_parity").glob("*/runs.jsonl"))
@@ -288,6 +319,15 @@ def summary() -> str:
             cells.append(("15 minutes of training each, one core", f"{ahead} ahead",
                           f"NF-HIQL {mean_std(by['nfhiql'])} ({steps['nfhiql']:,.0f} steps), "
                           f"HIQL {mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
+    rows = jsonl(STUDIES / "time_budget" / "search" / "rows.jsonl")
+    by = {a: [100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")}
+    if by["nfhiql"] and by["hiql"]:
+        gap = mean(by["nfhiql"]) - mean(by["hiql"])
+        cells.append(("The same, each method's entry the best of an equal search under the time objective",
+                      f"{'NF-HIQL' if gap > 0 else 'HIQL'} ahead by {abs(gap):.0f} points "
+                      f"{_interval([by['nfhiql'], by['hiql']], _drop)}",
+                      f"NF-HIQL {mean_std(by['nfhiql'])}, HIQL {mean_std(by['hiql'])} (held out, seeds 0-2)",
+                      link("time_budget/search")))
     _, published = seeds_table(STUDIES / "main_job")
     _, today = seeds_table(STUDIES / "main_job" / "v0.6.0")
     cells.append(("Averaged weights (`ema_decay`) against the trained ones, NF-HIQL, one run per seed",
@@ -341,10 +381,11 @@ def summary() -> str:
 
 SECTIONS: dict[str, Callable[[], str]] = {
     "main_job": main_job, "learning": learning, "data": data_question, "budget": time_budget,
-    "value": value_reference, "speed": speed, "parity": parity, "manipulation": manipulation, "summary": summary,
+    "budget_search": budget_search, "value": value_reference, "speed": speed, "parity": parity,
+    "manipulation": manipulation, "summary": summary,
 }
 # Which blocks each committed file holds.
-RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "value", "parity", "speed"],
+RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "budget_search", "value", "parity", "speed"],
            HERE.parent / "README.md": ["summary"]}
 
 
