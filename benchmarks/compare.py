@@ -26,6 +26,8 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
+from record_cells import task_cell
+
 from sb3_nfhiql.algos import ALGO_PATHS, display_name
 
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -144,10 +146,6 @@ def _last_three_per_task(row: dict[str, Any]) -> Any:
     return np.mean(row["task_success_curve"][-3:], axis=0)
 
 
-def _per_task_cell(values: Any) -> str:
-    return "/".join(f"{100 * v:.0f}" for v in values)
-
-
 def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fractions: list[float]) -> list[str]:
     # The per-seed values behind every mean, with what reproduces a run (its threads) and what it cost.
     lines = ["\n**Each run** (success % at each evaluation; the figure is the mean of the last three)\n",
@@ -158,7 +156,7 @@ def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fr
     for r in sorted(rows, key=lambda r: (order[r["task"], r["algo"], r["fraction"]], r["seed"])):
         curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" if t >= 1000 else f"{t}: {100 * v:.0f}"
                           for t, v in zip(r["timesteps"], r["success"]))
-        per_task = _per_task_cell(_last_three_per_task(r)) if r.get("task_success_curve") else "-"
+        per_task = task_cell(_last_three_per_task(r)) if r.get("task_success_curve") else "-"
         seconds = f"{r['seconds']:.0f}" if r.get("seconds") is not None else "-"
         lines.append(f"| {r['task']} | {display_name(r['algo'])} | {int(100 * r['fraction'])}% | {r['seed']} | "
                      f"{curve} | {100 * r['final']:.1f} | {per_task} | {r.get('threads', '-')} | {seconds} |")
@@ -234,7 +232,7 @@ def report(out: pathlib.Path) -> str:
         if runs:
             per_task = np.mean([_last_three_per_task(r) for r in runs], axis=0)
             lines.append(f"| {task} | {display_name(algo)} | {int(100 * fraction)}% | {len(runs)} | "
-                         f"{_per_task_cell(per_task)} |")
+                         f"{task_cell(per_task)} |")
     lines += _each_run(rows, tasks, algos, fractions)
     unfinished = unfinished_runs(out, rows)
     if unfinished:

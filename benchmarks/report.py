@@ -29,7 +29,7 @@ sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests 
 
 from ogbench_parity import last_three  # noqa: E402
 from ogbench_parity import table as parity_table  # noqa: E402
-from record_cells import jsonl, mean_std  # noqa: E402
+from record_cells import jsonl, mean_std, task_cell  # noqa: E402
 from report_main_job import (  # noqa: E402
     averaged_spans,
     averaged_table,
@@ -187,6 +187,11 @@ def value_reference() -> str:
     return "\n".join(lines) + "\n" + _provenance("value_reference")
 
 
+def _held_out_by_method(rows: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """``algo -> each run's held-out success (%)`` for NF-HIQL and HIQL, in the rows' order."""
+    return {a: [100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")}
+
+
 def _budget_table(rows: list[dict[str, Any]]) -> list[str]:
     """Per method: the steps each seed reached in its minutes, its final model on held-out episodes, and the gap
     NF-HIQL - HIQL with its bootstrap interval."""
@@ -199,10 +204,10 @@ def _budget_table(rows: list[dict[str, Any]]) -> list[str]:
         minutes = ", ".join(sorted({f"{r['minutes']:g}" for r in mine}))
         steps = ", ".join(f"{r['steps']:,}" for r in mine)
         success = [100 * r["overall"] for r in mine]
-        per_task = "/".join(f"{v:.0f}" for v in 100 * np.mean([r["per_task"] for r in mine], axis=0))
+        per_task = task_cell(np.mean([r["per_task"] for r in mine], axis=0))
         lines.append(f"| {NAMES[algo]} | {minutes} | {steps} | {', '.join(f'{v:.0f}' for v in success)} | "
                      f"{mean_std(success)} | {per_task} |")
-    groups = [[100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")]
+    groups = list(_held_out_by_method(rows).values())
     if all(groups):
         gap = statistics.mean(groups[0]) - statistics.mean(groups[1])
         lines.append(f"\nNF-HIQL - HIQL: {gap:+.1f} points {_interval(groups, _drop)} (bootstrap 95% over seeds).")
@@ -312,15 +317,14 @@ def summary() -> str:
                   link("data_efficiency")))
     rows = _budget_rows()
     if rows:
-        by = {a: [100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")}
+        by = _held_out_by_method(rows)
         steps = {a: mean(r["steps"] for r in rows if r["algo"] == a) for a in by if by[a]}
         if by["nfhiql"] and by["hiql"]:
             ahead = "NF-HIQL" if mean(by["nfhiql"]) > mean(by["hiql"]) else "HIQL"
             cells.append(("15 minutes of training each, one core", f"{ahead} ahead",
                           f"NF-HIQL {mean_std(by['nfhiql'])} ({steps['nfhiql']:,.0f} steps), "
                           f"HIQL {mean_std(by['hiql'])} ({steps['hiql']:,.0f} steps)", link("time_budget")))
-    rows = jsonl(STUDIES / "time_budget" / "search" / "rows.jsonl")
-    by = {a: [100 * r["overall"] for r in rows if r["algo"] == a] for a in ("nfhiql", "hiql")}
+    by = _held_out_by_method(jsonl(STUDIES / "time_budget" / "search" / "rows.jsonl"))
     if by["nfhiql"] and by["hiql"]:
         gap = mean(by["nfhiql"]) - mean(by["hiql"])
         cells.append(("The same, each method's entry the best of an equal search under the time objective",
