@@ -29,13 +29,14 @@ sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests 
 
 from ogbench_parity import last_three  # noqa: E402
 from ogbench_parity import table as parity_table  # noqa: E402
-from record_cells import jsonl, mean_std, task_cell  # noqa: E402
+from record_cells import jsonl, mean_std, task_cell, wall_times  # noqa: E402
 from report_main_job import (  # noqa: E402
     averaged_spans,
     averaged_table,
     best_model_table,
     candidate_table,
     faster_steps_table,
+    screening_table,
     seeds_table,
 )
 from value_reference import corner_margin  # noqa: E402
@@ -91,7 +92,15 @@ def main_job() -> str:
     published and re-run, and the studies of what limits it."""
     study = STUDIES / "main_job"
     parts = [
-        ("**As published (0.4.8-0.4.9 code), fresh data cache:**", "\n".join(seeds_table(study)[0]), "main_job"),
+        ("**Today's `@main` (0.10.1): 20k steps at the time-budget search's sizes with the `@cpu` entry's high level, "
+         "averaged weights acting**, fresh data cache, nothing else running (`sb3-nfhiql train --seed S`):",
+         "\n".join(seeds_table(study / "steps20k")[0]), "main_job/steps20k"),
+        ("**The same runs' best evaluation** (`best_model.zip`: evaluations at 10k and 20k) against their last model, "
+         "held out:", "\n".join(best_model_table(study / "steps20k")), "main_job/steps20k"),
+        ("**How that entry was chosen: candidates at 20k steps, screened on seeds 10-11** (one core each, each run's "
+         "own evaluations):", screening_table(study / "steps20k" / "screening"), "main_job/steps20k/screening"),
+        ("**The 3k-step `@main` of 0.4.8-0.10.0, as published (0.4.8-0.4.9 code), fresh data cache:**",
+         "\n".join(seeds_table(study)[0]), "main_job"),
         ("**The same command with 0.6.0's code (data cached, so ~1 min less):**",
          "\n".join(seeds_table(study / "v0.6.0")[0]), "main_job/v0.6.0"),
         ("**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical to 0.6.0's "
@@ -332,14 +341,15 @@ def summary() -> str:
                       f"{_interval([by['nfhiql'], by['hiql']], _drop)}",
                       f"NF-HIQL {mean_std(by['nfhiql'])}, HIQL {mean_std(by['hiql'])} (held out, seeds 0-2)",
                       link("time_budget/search")))
-    _, published = seeds_table(STUDIES / "main_job")
-    _, today = seeds_table(STUDIES / "main_job" / "v0.6.0")
+    _, before = seeds_table(STUDIES / "main_job" / "v0.6.0")
+    _, today = seeds_table(STUDIES / "main_job" / "steps20k")
+    minutes = [w / 60 for w in wall_times(STUDIES / "main_job" / "steps20k").values()]
     cells.append(("Averaged weights (`ema_decay`) against the trained ones, NF-HIQL, one run per seed",
                   "fewer collapses between checkpoints; the far task and the main job's dip stay",
                   averaged_spans(STUDIES / "main_job" / "averaged"), link("main_job/averaged")))
-    cells.append(("The main job, `sb3-nfhiql train` (under 8 minutes)", "target (>= 85%, no task at 0) not met",
-                  f"{mean_std(today)} today ({mean_std(published)} as published; 0.4.9's code re-run today "
-                  "gives today's figure)",
+    cells.append((f"The main job, `sb3-nfhiql train` ({min(minutes):.1f}-{max(minutes):.1f} minutes, 20k steps)",
+                  "target (>= 85% on every seed, no task at 0) not met: task 3 at 0-10%",
+                  f"{mean_std(today)} ({len(today)} seeds; the 3k-step job it replaces: {mean_std(before)})",
                   link("main_job")))
     rows = _value_rows()
     if rows:

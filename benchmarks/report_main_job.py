@@ -1,5 +1,6 @@
 """The main job's tables in the results record: ``sb3-nfhiql train`` per seed (as published, re-run), and the
-studies of what limits it (the best of 6k steps, a cheaper step, averaged weights, the 8k-step candidate).
+studies of what limits it (the best of 6k steps, a cheaper step, averaged weights, the 8k- and 20k-step
+candidates and the screening of the 20k one).
 
 Every function reads one folder of ``benchmarks/studies/main_job/`` (passed in, so that a test can point it at a
 copy) and returns markdown lines or a table.
@@ -16,9 +17,10 @@ from record_cells import TASKS, jsonl, mean_std, task_cell, wall_times
 
 def seeds_table(study: pathlib.Path) -> tuple[list[str], list[float]]:
     """One row per seed of a main-job run: the whole run's wall time, the final evaluation overall and per task, and
-    the final model on held-out episodes (``heldout.jsonl``, when there); the lines and each seed's success."""
+    the final model (not ``best_model.zip``) on held-out episodes (``heldout.jsonl``, when there); the lines and
+    each seed's success."""
     walls = wall_times(study)
-    held = {r["seed"]: r for r in jsonl(study / "heldout.jsonl")}
+    held = {r["seed"]: r for r in jsonl(study / "heldout.jsonl") if r.get("model") != "best_model.zip"}
     lines = ["| seed | whole run | success | per task (1-5) | held-out episodes |", "|---|---|---|---|---|"]
     overall, minutes = [], []
     for seed in sorted(walls):
@@ -116,4 +118,21 @@ def faster_steps_table(study: pathlib.Path) -> str:
                  for k in (5000, 10000, 15000)]
         lines.append(f"| {cand} | {seed} | {final['steps']:,} | " + " | ".join(cells)
                      + f" | **{100 * final['overall']:.0f}** | {task_cell(final['per_task'])} |")
+    return "\n".join(lines)
+
+
+def screening_table(study: pathlib.Path) -> str:
+    """Per screened candidate and seed (``CAND_sSEED/``): the run's evaluations at each checkpoint, the last one
+    per task, and the best of them (what ``best_model.zip`` holds)."""
+    lines = ["| candidate | seed | 5k | 10k | 15k | 20k | 20k per task (1-5) | best (step) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for run in sorted(p for p in study.iterdir() if (p / "evaluations.npz").exists()):
+        cand, _, seed = run.name.rpartition("_s")
+        curve = np.load(run / "evaluations.npz")
+        by_step = {int(t): v for t, v in zip(curve["timesteps"], curve["successes"])}
+        cells = [f"{100 * np.mean(by_step[k]):.0f}" if k in by_step else "-" for k in (5000, 10000, 15000, 20000)]
+        last = curve["task_successes"][int(np.argmax(curve["timesteps"]))]
+        best = json.loads((run / "summary.json").read_text())["best_eval"]
+        lines.append(f"| {cand} | {seed} | " + " | ".join(cells) + f" | {task_cell(list(last))} | "
+                     f"{100 * best['success']:.0f} ({best['timestep'] / 1000:g}k) |")
     return "\n".join(lines)

@@ -206,16 +206,28 @@ _MANIPULATION_STEPS = {"n_timesteps": 50000, "batch_size": 256, "compile_losses"
                        "eval_freq": 10000}
 
 
+# 0.10.1: NF-HIQL's ENV@main trains 20k steps, evaluated at 10k and 20k, at the time-budget search's sizes (batch
+# 128, 3x128 value, low-level flow of 6 couplings of 3x128) with ENV@cpu's high level, and averaged weights act.
+_MAIN_20K = {
+    "n_timesteps": 20000, "eval_freq": 10000, "eval_episodes": 20, "batch_size": 128, "learning_rate": 0.0005176,
+    "expectile": 0.75, "low_alpha": 0.7502, "subgoal_steps": 40, "ema_decay": 0.999,
+    "policy_kwargs": "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), "
+                     "noise_std=0.0727, context_encoder=(256, 256, 256)), "
+                     "low_actor_kwargs=dict(n_couplings=6, hidden=(128, 128, 128), noise_std=0.1044))",
+}
+
+
 def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
     """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2, the
-    context encoder of 0.4.9, no archived presets (0.6.0) and the manipulation CPU entries of 0.8.0."""
+    context encoder of 0.4.9, no archived presets (0.6.0), the manipulation CPU entries of 0.8.0 and NF-HIQL's
+    20k-step main job of 0.10.1."""
     out = expected_resolutions(algo)
     if algo in _TUNED_CPU:
         for env in _PRESET_ENVS["cpu"]:
             out[f"{env}@cpu"] = {**out[env], **_TUNED_CPU[algo]}
     if algo == "nfhiql":
         out[f"{ENV}@cpu"] = {**out[f"{ENV}@cpu"], "policy_kwargs": _CONTEXT_ENCODER_POLICY}
-    main = {"eval_episodes": 20, **({"n_timesteps": 3000, "eval_freq": 1500} if algo == "nfhiql" else {})}
+    main = _MAIN_20K if algo == "nfhiql" else {"eval_episodes": 20}
     out[f"{ENV}@main"] = {**out[f"{ENV}@cpu"], **main}
     for env in MANIPULATION:
         out[f"{env}@cpu"] = {**out[env], **_MANIPULATION_STEPS, **_MANIPULATION_CPU[algo]}

@@ -78,3 +78,29 @@ def test_the_manipulation_table_reads_finished_pairs_and_names_what_is_missing(t
     assert "Still to run (finished runs at 100% + 50%): GCIQL (1 + 0 of 2 + 2)." in text
     scene = text[text.index("**scene**"):]
     assert "| method |" not in scene and "NF-GCBC (0 + 0 of 2 + 2), GCIQL (0 + 0 of 2 + 2)" in scene
+
+
+def test_the_main_job_tables_read_the_last_model_and_each_screened_run(tmp_path) -> None:
+    """A seed's held-out cell is its last model's even when the run's ``best_model.zip`` is scored after it; a
+    screened run's row is its checkpoints, its last evaluation per task and its best evaluation."""
+    import numpy as np
+    from report_main_job import screening_table, seeds_table
+
+    study = tmp_path / "job"
+    (study / "seed0").mkdir(parents=True)
+    (study / "wall_times.txt").write_text("seed 0 rc 0 wall 883.2 s\nseed 1 rc 1 wall 5.0 s\n")
+    final = {"overall_success": 0.74, "success_by_task": {str(t): 0.74 for t in range(1, 6)}}
+    (study / "seed0" / "summary.json").write_text(json.dumps({"final_eval": final}))
+    rows = [{"seed": 0, "model": "pointmaze-medium-navigate-v0.zip", "overall": 0.77, "per_task": [1.0] * 5},
+            {"seed": 0, "model": "best_model.zip", "overall": 0.73, "per_task": [0.0] * 5}]
+    (study / "heldout.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    lines, overall = seeds_table(study)
+    assert overall == [74.0] and lines[2] == "| 0 | 14.7 min | 74 | 74/74/74/74/74 | 77 (100/100/100/100/100) |"
+
+    run = tmp_path / "screening" / "A_s10"
+    run.mkdir(parents=True)
+    np.savez(run / "evaluations.npz", timesteps=np.array([5000, 10000]), successes=np.array([[1.0, 0.0], [1.0, 1.0]]),
+             task_successes=np.array([[1, 0, 0.5, 1, 0], [1, 1, 1, 0.25, 1]]))
+    (run / "summary.json").write_text(json.dumps({"best_eval": {"timestep": 10000, "success": 1.0}}))
+    table = screening_table(tmp_path / "screening").splitlines()
+    assert table[2] == "| A | 10 | 50 | 100 | - | - | 100/100/100/25/100 | 100 (10k) |"

@@ -10,10 +10,11 @@
 #   also has a 3x256 context encoder (since 0.4.9: it solves the far task 3 more often).
 # An earlier version of an entry is reproduced from its release tag (`git checkout v0.4.9`): this file holds the
 #   entries to run today.
-# ENV@main: the main job (`sb3-nfhiql train` without --env): the @cpu entry cut to 3k steps and 2 evaluations.
-#   Data generation, training and the evaluations fit in 15 minutes on a 2-core CPU, and at 3k steps this entry
-#   is at its early peak: 74-80% on 3 seeds, against 45-66% at 6k, before it climbs again. 8k steps with averaged
-#   weights (ema_decay 0.999) fit too and were no better: 48-81% held out (benchmarks/studies/main_job/).
+# ENV@main: the main job (`sb3-nfhiql train` without --env): 20k steps, evaluated at 10k and 20k, at the sizes
+#   of the time-budget search's best entry (batch 128, 3x128 value, low-level flow of 6 couplings of 3x128;
+#   benchmarks/studies/time_budget/search/) with the @cpu entry's high level, averaged weights acting. Data
+#   generation, training and the evaluations take 14.6-14.8 minutes on a 2-core CPU: 66-74% on 3 seeds, against
+#   59-70% for the 3k-step @main it replaced (benchmarks/studies/main_job/steps20k/).
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 # cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
@@ -87,9 +88,16 @@ pointmaze-medium-navigate-v0@cpu: &pointmaze-medium-cpu
 
 pointmaze-medium-navigate-v0@main:
   <<: *pointmaze-medium-cpu
-  n_timesteps: 3000
-  eval_freq: 1500
+  n_timesteps: 20000
+  eval_freq: 10000
   eval_episodes: 20
+  batch_size: 128
+  learning_rate: 0.0005176
+  expectile: 0.75
+  low_alpha: 0.7502
+  subgoal_steps: 40
+  ema_decay: 0.999
+  policy_kwargs: "dict(value_hidden=(128, 128, 128), high_actor_kwargs=dict(n_couplings=6, hidden=(256, 256, 256), noise_std=0.0727, context_encoder=(256, 256, 256)), low_actor_kwargs=dict(n_couplings=6, hidden=(128, 128, 128), noise_std=0.1044))"
 
 pointmaze-large-navigate-v0@cpu:
   <<: *pointmaze-large
