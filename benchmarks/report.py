@@ -91,21 +91,25 @@ def main_job() -> str:
     """``sb3-nfhiql train`` from a fresh clone, one row per seed: the current entry first, then the earlier ones as
     published and re-run, and the studies of what limits it."""
     study = STUDIES / "main_job"
+
+    def seeds(folder: str) -> str:
+        return "\n".join(seeds_table(study / folder)[0])
+
     parts = [
         ("**Today's `@main` (0.10.1): 20k steps at the time-budget search's sizes with the `@cpu` entry's high level, "
          "averaged weights acting**, fresh data cache, nothing else running (`sb3-nfhiql train --seed S`):",
-         "\n".join(seeds_table(study / "steps20k")[0]), "main_job/steps20k"),
+         seeds("steps20k"), "main_job/steps20k"),
         ("**The same runs' best evaluation** (`best_model.zip`: evaluations at 10k and 20k) against their last model, "
          "held out:", "\n".join(best_model_table(study / "steps20k")), "main_job/steps20k"),
         ("**How that entry was chosen: candidates at 20k steps, screened on seeds 10-11** (one core each, each run's "
          "own evaluations):", screening_table(study / "steps20k" / "screening"), "main_job/steps20k/screening"),
         ("**The 3k-step `@main` of 0.4.8-0.10.0, as published (0.4.8-0.4.9 code), fresh data cache:**",
-         "\n".join(seeds_table(study)[0]), "main_job"),
+         seeds("."), "main_job"),
         ("**The same command with 0.6.0's code (data cached, so ~1 min less):**",
-         "\n".join(seeds_table(study / "v0.6.0")[0]), "main_job/v0.6.0"),
+         seeds("v0.6.0"), "main_job/v0.6.0"),
         ("**0.4.9's own code, re-run on today's machine** (its 22 logged training lines are bit-identical to 0.6.0's "
          "seed 0: the code did not move the figure, the machine's arithmetic did):",
-         "\n".join(seeds_table(study / "v0.4.9_today")[0]), "main_job/v0.4.9_today"),
+         seeds("v0.4.9_today"), "main_job/v0.4.9_today"),
         ("**Trained to 6k steps, the best of 4 evaluations kept** (`best_model.zip`; the first 3k steps are the main "
          "job's own, step for step):", "\n".join(best_model_table(study / "best_of_6k")), "main_job/best_of_6k"),
         ("**More steps in the same time: a cheaper step, 15 minutes of one core** (selection episodes, env seed "
