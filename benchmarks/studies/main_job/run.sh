@@ -6,25 +6,18 @@
 #
 #     bash benchmarks/studies/main_job/run.sh OUT [SEEDS...]
 #     e.g. bash benchmarks/studies/main_job/run.sh benchmarks/studies/main_job/v0.9.1 0 1 2 3 4
-#
-# CORE=C runs the seeds on that one core with one torch thread (data generation too): two queues, one per core,
-# measure two seeds at a time, and each wall time is an upper bound of the job's on both cores.
 set -euo pipefail
 out=$1; shift
 seeds=${*:-0 1 2 3 4}
 here=$(dirname "$0")
 mkdir -p "$out"
-pin=() threads=()
-if [[ -n ${CORE:-} ]]; then
-    pin=(env OMP_NUM_THREADS=1 taskset -c "$CORE") threads=(--threads 1)
-fi
 for seed in $seeds; do
     [[ -f $out/seed$seed/summary.json ]] && continue
     data=$(mktemp -d) logs=$(mktemp -d)
     start=$(date +%s.%N)
     rc=0
-    SB3_NFHIQL_DATA_DIR=$data "${pin[@]}" sb3-nfhiql train --seed "$seed" -f "$logs" --no-progress "${threads[@]}" \
-        > "$out/train_seed$seed.log" 2>&1 || rc=$?
+    SB3_NFHIQL_DATA_DIR=$data sb3-nfhiql train --seed "$seed" -f "$logs" --no-progress > "$out/train_seed$seed.log" 2>&1 \
+        || rc=$?
     wall=$(echo "$(date +%s.%N) - $start" | bc)
     echo "seed $seed rc $rc wall $(printf %.1f "$wall") s" >> "$out/wall_times.txt"
     run=$logs/nfhiql/pointmaze-medium-navigate-v0_1
@@ -32,6 +25,6 @@ for seed in $seeds; do
     cp "$run/summary.json" "$run/evaluations.npz" "$run/progress.csv" "$out/seed$seed/"
     models=("$run/pointmaze-medium-navigate-v0.zip")
     [[ -f $run/best_model.zip ]] && models+=("$run/best_model.zip")  # the best of the run's evaluations
-    "${pin[@]}" python benchmarks/heldout.py "$out/heldout.jsonl" "${models[@]}" --seed "$seed"
+    python benchmarks/heldout.py "$out/heldout.jsonl" "${models[@]}" --seed "$seed"
     rm -rf "$data" "$logs"
 done
