@@ -104,3 +104,18 @@ def test_the_main_job_tables_read_the_last_model_and_each_screened_run(tmp_path)
     (run / "summary.json").write_text(json.dumps({"best_eval": {"timestep": 10000, "success": 1.0}}))
     table = screening_table(tmp_path / "screening").splitlines()
     assert table[2] == "| A | 10 | 50 | 100 | - | - | 100/100/100/25/100 | 100 (10k) |"
+
+
+def test_the_main_jobs_limits_table_is_what_far_tasks_prints() -> None:
+    """The study README's table of what limits the main job is typed from `far_tasks.py`'s output; it must
+    still be what the script reads from the other studies' rows (and the bar counts the runs it should)."""
+    sys.path.insert(0, str(BENCHMARKS / "studies" / "main_job"))
+    import far_tasks
+
+    assert far_tasks.meets_bar(0.85, [1.0, 1.0, 0.05, 1.0, 1.0])
+    assert not far_tasks.meets_bar(0.93, [1.0, 1.0, 0.0, 1.0, 1.0])
+    assert not far_tasks.meets_bar(0.84, [1.0, 1.0, 0.2, 1.0, 1.0])
+    rows = [line for line in far_tasks.table().splitlines() if line.startswith("|")][2:]
+    assert len(rows) == 13
+    readme = (BENCHMARKS / "studies" / "main_job" / "README.md").read_text()
+    assert [row for row in rows if row not in readme] == [], "paste far_tasks.py's table into the README"
