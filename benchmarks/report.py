@@ -352,7 +352,8 @@ def summary() -> str:
                   "fewer collapses between checkpoints; the far task and the main job's dip stay",
                   averaged_spans(STUDIES / "main_job" / "averaged"), link("main_job/averaged")))
     cells.append((f"The main job, `sb3-nfhiql train` ({min(minutes):.1f}-{max(minutes):.1f} minutes, 20k steps)",
-                  "target (>= 85% on every seed, no task at 0) not met: task 3 at 0-10%",
+                  "target (>= 85% on every seed, no task at 0) not met on this machine: task 3 at 0-10%; only "
+                  "`@cpu` at batch 256 from 15k steps holds it on every seed (6 of 6 runs), ~23 minutes here",
                   f"{mean_std(today)} ({len(today)} seeds; the 3k-step job it replaces: {mean_std(before)})",
                   link("main_job")))
     rows = _value_rows()
