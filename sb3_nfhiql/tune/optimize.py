@@ -30,7 +30,16 @@ from sb3_nfhiql.common.algorithm.budget import StopTrainingOnTimeBudget
 from sb3_nfhiql.evaluation import GoalEvalCallback
 from sb3_nfhiql.tune.engines import is_journal_path, require
 from sb3_nfhiql.tune.spaces import SPACES, get_space, merge_hyperparams
-from sb3_nfhiql.tune.studies import PRUNERS, SAMPLERS, StudySettings, make_sampler, open_study, retry_dead_trials
+from sb3_nfhiql.tune.studies import (
+    PRUNERS,
+    SAMPLERS,
+    StudySettings,
+    enqueue_entry,
+    is_entry_trial,
+    make_sampler,
+    open_study,
+    retry_dead_trials,
+)
 
 # Offset of the env seeds of tuning evaluations: never one a reported evaluation uses (train: seed .. seed+5000).
 TUNING_SEED_OFFSET = 10_000
@@ -94,6 +103,7 @@ def optimize(
     verbose: int = 1,
     space: str | None = None,
     time_budget: float | None = None,
+    try_entry: bool = False,
 ) -> Any:
     """Run (or resume, or join) an Optuna study of ``algo`` on ``env_id``; returns the ``optuna.Study``. Each trial
     is the :class:`~sb3_nfhiql.training.TrainingJob` of the resolved entry with the sampled values laid over it,
@@ -135,12 +145,15 @@ def optimize(
         objective is the success of the model it has when the budget runs out. The study records the budget, the
         threads and this machine's GEMM rate (``gemm_gflops``), and each trial its steps and training seconds:
         budgets are comparable across machines only at the same threads per trial, scaled by the GEMM rate
+    :param try_entry: also train the entry itself, unchanged, as one trial of the study (queued once, before the
+        sampled ones; it counts towards ``max_total_trials``), so that the best trial is never below the entry
+        the search started from on its objective (the first 10 trials of TPE are random draws)
     """
     from sb3_nfhiql.run_config import RunConfig, TrainFlags
 
     settings = StudySettings(n_trials=n_trials, storage=storage, study_name=study_name, sampler=sampler,
                              pruner=pruner, n_jobs=n_jobs, max_total_trials=max_total_trials, space=space,
-                             time_budget=time_budget)
+                             time_budget=time_budget, try_entry=try_entry)
     preset = preset or "reference"
     get_space(algo, settings.space_name(preset))  # an unknown algorithm or space, before anything is read
     require("optuna", "sb3-nfhiql optimize")
@@ -176,6 +189,7 @@ def run_study(config: Any, settings: StudySettings) -> Any:
     worker = f"{socket.gethostname()}:{os.getpid()}"
     retried = retry_dead_trials(study, worker) if settings.storage is None or is_journal_path(settings.storage) else 0
     existing = len(study.trials)
+    queued = enqueue_entry(study) if settings.try_entry else False
     sampler_seed = config.flags.seed + existing
     if settings.storage is not None:  # processes joining a shared study at once would otherwise draw the same trials
         sampler_seed += os.getpid()
@@ -183,6 +197,7 @@ def run_study(config: Any, settings: StudySettings) -> Any:
     if config.flags.verbose:
         print(f"Study {study.study_name!r} in {storage_text}: {existing} trials so far"
               + (f", {retried} re-queued from dead processes" if retried else "")
+              + (", the entry itself queued as a trial" if queued else "")
               + f" (entry {config.hp.entry!r} of {config.conf})")
     objective = _objective(config, settings, data, worker)
     finished = [0]
@@ -227,8 +242,8 @@ def _objective(config: Any, settings: StudySettings, data: Any, worker: str) -> 
         eval_seed = config.flags.seed + TUNING_SEED_OFFSET + trial.number
         trial.set_user_attr("worker", worker)
         trial.set_user_attr("eval_seed", eval_seed)
-        job = TrainingJob(config.replace(algo_kwargs=merge_hyperparams(config.algo_kwargs, sample(trial)),
-                                         verbose=0))
+        sampled = {} if is_entry_trial(trial) else sample(trial)
+        job = TrainingJob(config.replace(algo_kwargs=merge_hyperparams(config.algo_kwargs, sampled), verbose=0))
         callback = TrialEvalCallback(
             trial, config.env_id, eval_freq=config.eval_freq, episodes_per_task=config.eval_episodes,
             n_envs=config.n_eval_envs, seed=eval_seed, env_kwargs=dict(config.eval_env_kwargs), verbose=0,
@@ -273,6 +288,7 @@ def _progress(verbose: int, finished: list[int], settings: StudySettings) -> Any
         value = "" if trial.value is None else f" success {trial.value:.3f}"
         seconds = (trial.datetime_complete - trial.datetime_start).total_seconds() if trial.datetime_complete else 0.0
         params = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in trial.params.items())
+        params = "the entry itself" if is_entry_trial(trial) else params
         error = trial.user_attrs.get("error")
         if "steps" in trial.user_attrs:
             value += f" after {trial.user_attrs['steps']} steps"
@@ -327,6 +343,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="objective: success after MINUTES of training per trial on this machine, steps as many as fit "
                    "(-n caps them; evaluations not counted); budgets compare across machines only at equal --threads, "
                    "scaled by the GEMM rate the study records")
+    p.add_argument("--try-entry", action="store_true",
+                   help="also train the YAML entry itself, unchanged, as one trial (queued once per study, before "
+                   "the sampled ones; counted by --max-total-trials)")
     p.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process (threads)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
@@ -352,7 +371,7 @@ def run(args: argparse.Namespace) -> Any:
         threads=args.threads, max_total_trials=args.max_total_trials, dataset_fraction=args.dataset_fraction,
         overrides=parse_overrides(args.hyperparams), device=args.device or "auto", n_eval_envs=args.n_eval_envs,
         eval_env_kwargs=parse_overrides(args.eval_env_kwargs), verbose=args.verbose,
-        space=args.space, time_budget=args.time_budget,
+        space=args.space, time_budget=args.time_budget, try_entry=args.try_entry,
     )
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 from sb3_nfhiql.tune.spaces import get_space, tuned_entry
+from sb3_nfhiql.tune.studies import is_entry_trial
 
 TUNED_PRESET = "tuned"
 
@@ -46,6 +47,7 @@ def trial_rows(study: Any) -> list[dict[str, Any]]:
             "eval_seed": t.user_attrs.get("eval_seed"),
             **{f"param:{k}": v for k, v in sorted(t.params.items())},
             **({"retry_of": t.user_attrs["retry_of"]} if "retry_of" in t.user_attrs else {}),
+            **({"entry": "the entry itself"} if is_entry_trial(t) else {}),
             "error": t.user_attrs.get("error"),
         })
     return rows
@@ -108,7 +110,8 @@ def write_best(study: Any, folder: pathlib.Path) -> pathlib.Path | None:
         return None
     attrs = study.user_attrs
     algo, env_id = attrs["algo"], attrs["env_id"]
-    sampled = get_space(algo, attrs.get("space", "reference"))(optuna.trial.FixedTrial(best.params))
+    sampled = {} if is_entry_trial(best) else get_space(algo, attrs.get("space", "reference"))(
+        optuna.trial.FixedTrial(best.params))
     entry = tuned_entry(json.loads(attrs["base_entry"]), sampled)
     # The budget the trial was measured at; longer runs may want another learning rate schedule, not other values.
     entry["n_timesteps"] = int(attrs["n_timesteps"])

@@ -39,6 +39,7 @@ class StudySettings:
     max_total_trials: int | None = None
     space: str | None = None
     time_budget: float | None = None
+    try_entry: bool = False
 
     def __post_init__(self) -> None:
         n_trials, n_jobs, budget = self.n_trials, self.n_jobs, self.time_budget
@@ -53,6 +54,7 @@ class StudySettings:
                              f"different step, so a median over steps compares nothing), found {self.pruner!r}")
         _check("max_total_trials", self.max_total_trials, self.max_total_trials is None or self.max_total_trials >= 1,
                "None or >= 1")
+        _check("try_entry", self.try_entry, isinstance(self.try_entry, bool), "True or False")
 
     @property
     def pruner_name(self) -> str:
@@ -103,9 +105,28 @@ def retry_dead_trials(study: Any, worker: str) -> int:
         except PermissionError:
             continue  # alive, another user's
         study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
-        study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
+        entry = {ENTRY_ATTR: True} if t.user_attrs.get(ENTRY_ATTR) else {}
+        study.enqueue_trial(t.params, user_attrs={"retry_of": t.number, **entry})
         retried += 1
     return retried
+
+
+ENTRY_ATTR = "entry"  # the user attribute of the trial that trains the YAML entry itself, unchanged
+
+
+def is_entry_trial(trial: Any) -> bool:
+    """Whether ``trial`` (frozen or running) is the study's trial of the entry itself (``try_entry``)."""
+    return bool(trial.user_attrs.get(ENTRY_ATTR))
+
+
+def enqueue_entry(study: Any) -> bool:
+    """Queue one trial that trains the YAML entry unchanged (no sampled values), unless the study already has
+    one in any state; it then runs before any sampled trial, and the search's best is never below the entry it
+    started from on its own objective. True when a trial was queued."""
+    if any(is_entry_trial(t) for t in study.get_trials(deepcopy=False)):
+        return False
+    study.enqueue_trial({}, user_attrs={ENTRY_ATTR: True})
+    return True
 
 
 def make_sampler(name: str, seed: int) -> Any:
