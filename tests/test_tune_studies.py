@@ -21,6 +21,7 @@ import yaml  # noqa: E402
 from sb3_nfhiql.formats.npz import save_npz  # noqa: E402
 from sb3_nfhiql.tune import optimize as optimize_module  # noqa: E402
 from sb3_nfhiql.tune import spaces  # noqa: E402
+from sb3_nfhiql.tune.engines import journal_storage  # noqa: E402
 from sb3_nfhiql.tune.optimize import optimize  # noqa: E402
 from sb3_nfhiql.tune.studies import StudySettings, enqueue_entry, is_entry_trial, retry_dead_trials  # noqa: E402
 
@@ -78,6 +79,25 @@ def test_a_dead_entry_trial_is_requeued_as_the_entry() -> None:
     assert failed.state.name == "FAIL" and queued.state.name == "WAITING"
     assert is_entry_trial(queued) and queued.user_attrs["retry_of"] == 0
     assert not enqueue_entry(study)  # the study has its entry trial already
+
+
+def test_the_entry_trial_runs_ahead_of_a_requeued_one(gcbc_conf) -> None:
+    """A study stopped mid-trial and resumed with ``try_entry``: the entry's trial runs first, then the re-queued
+    one with its parameters."""
+    logs = gcbc_conf.parent / "resumed"
+    kwargs = dict(n_timesteps=2, eval_freq=0, eval_episodes=1, log_folder=str(logs), conf_file=str(gcbc_conf),
+                  device="cpu", verbose=0, sampler="random")
+    optimize("gcbc", ENV, n_trials=1, **kwargs)
+    storage = journal_storage(logs / "optuna" / f"gcbc-{ENV}" / "journal.log")
+    study = optuna.load_study(study_name=f"gcbc-{ENV}", storage=storage)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    left = study.ask(fixed_distributions=study.trials[0].distributions)  # what a dead process left running
+    left.set_user_attr("worker", f"{socket.gethostname()}:{dead.pid}")
+    resumed = optimize("gcbc", ENV, n_trials=2, try_entry=True, **kwargs)
+    states = [(t.number, t.state.name, is_entry_trial(t), t.user_attrs.get("retry_of")) for t in resumed.trials]
+    assert states == [(0, "COMPLETE", False, None), (1, "FAIL", False, None), (2, "COMPLETE", True, None),
+                      (3, "COMPLETE", False, 1)]
 
 
 def test_try_entry_is_a_flag_and_is_checked(monkeypatch) -> None:

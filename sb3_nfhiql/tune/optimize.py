@@ -187,9 +187,11 @@ def run_study(config: Any, settings: StudySettings) -> Any:
     data = TrainingJob(config).load_dataset()  # once, for every trial; a wrong env id fails before the download
     study, study_dir, storage_text = open_study(config, settings)
     worker = f"{socket.gethostname()}:{os.getpid()}"
-    retried = retry_dead_trials(study, worker) if settings.storage is None or is_journal_path(settings.storage) else 0
-    existing = len(study.trials)
+    # The entry's trial is queued ahead of the re-queued ones: it is the one that says whether the search has to beat
+    # anything at all. It is not counted in `existing`, which seeds the sampler as it did before there was one.
     queued = enqueue_entry(study) if settings.try_entry else False
+    retried = retry_dead_trials(study, worker) if settings.storage is None or is_journal_path(settings.storage) else 0
+    existing = len(study.trials) - int(queued)
     sampler_seed = config.flags.seed + existing
     if settings.storage is not None:  # processes joining a shared study at once would otherwise draw the same trials
         sampler_seed += os.getpid()
