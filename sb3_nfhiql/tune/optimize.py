@@ -145,8 +145,8 @@ def optimize(
         objective is the success of the model it has when the budget runs out. The study records the budget, the
         threads and this machine's GEMM rate (``gemm_gflops``), and each trial its steps and training seconds:
         budgets are comparable across machines only at the same threads per trial, scaled by the GEMM rate
-    :param try_entry: also train the entry itself, unchanged, as one trial of the study (queued once, before the
-        sampled ones; it counts towards ``max_total_trials``), so that the best trial is never below the entry
+    :param try_entry: also train the entry itself, unchanged, as one trial of the study (queued once, before any
+        other trial; it counts towards ``max_total_trials``), so that the best trial is never below the entry
         the search started from on its objective (the first 10 trials of TPE are random draws)
     """
     from sb3_nfhiql.run_config import RunConfig, TrainFlags
@@ -347,7 +347,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    "scaled by the GEMM rate the study records")
     p.add_argument("--try-entry", action="store_true",
                    help="also train the YAML entry itself, unchanged, as one trial (queued once per study, before "
-                   "the sampled ones; counted by --max-total-trials)")
+                   "any other; counted by --max-total-trials)")
     p.add_argument("--n-jobs", type=int, default=1, help="trials at once in this process (threads)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
