@@ -289,8 +289,8 @@ def _progress(verbose: int, finished: list[int], settings: StudySettings) -> Any
         best = _best_text(study)
         value = "" if trial.value is None else f" success {trial.value:.3f}"
         seconds = (trial.datetime_complete - trial.datetime_start).total_seconds() if trial.datetime_complete else 0.0
-        params = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in trial.params.items())
-        params = "the entry itself" if is_entry_trial(trial) else params
+        params = "the entry itself" if is_entry_trial(trial) else " ".join(
+            f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in trial.params.items())
         error = trial.user_attrs.get("error")
         if "steps" in trial.user_attrs:
             value += f" after {trial.user_attrs['steps']} steps"
