@@ -2,12 +2,14 @@
 the steps, evaluation frequency and evaluation episodes of the ``ENV@cpu`` entry it was tuned from (a trial is
 shorter than a comparison run), so that ``run.sh`` with ``CONF=FOLDER PRESET=tuned`` trains the tuned entries.
 
-    python benchmarks/studies/manipulation/assemble.py TUNING_OUT CONF_FOLDER [--envs ENV ...]
+    python benchmarks/studies/manipulation/assemble.py TUNING_OUT CONF_FOLDER [--envs ENV ...] [--trials N]
 
-A study that has no best.yml yet (not one finished trial) is left out, with a line that says so.
+A study with fewer than N finished trials (its trials.csv; default 1) is left out, with a line that says so: a
+tuned entry written from a study that is still running would look final.
 """
 
 import argparse
+import csv
 import pathlib
 import sys
 
@@ -22,14 +24,29 @@ parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.R
 parser.add_argument("tuning", type=pathlib.Path, help="tune.sh's OUT (holds optuna/ALGO-ENV/best.yml)")
 parser.add_argument("conf", type=pathlib.Path, help="the folder of ALGO.yml files to write")
 parser.add_argument("--envs", nargs="+", default=["cube-single-play-v0", "scene-play-v0"])
+parser.add_argument("--trials", type=int, default=1, help="finished trials a study needs to be assembled")
 args = parser.parse_args()
+
+
+def finished_trials(study: pathlib.Path) -> int:
+    table = study / "trials.csv"
+    if not table.exists():
+        return 0
+    with table.open(newline="") as f:
+        return sum(row["state"] == "COMPLETE" for row in csv.DictReader(f))
+
+
 args.conf.mkdir(parents=True, exist_ok=True)
 for algo in ALGO_PATHS:
     entries = {}
     for env in args.envs:
-        best = args.tuning / "optuna" / f"{algo}-{env}" / "best.yml"
-        if not best.exists():
+        study = args.tuning / "optuna" / f"{algo}-{env}"
+        done = finished_trials(study)
+        if done < args.trials:
+            if study.exists():
+                print(f"{algo} on {env}: {done} of {args.trials} trials finished, left out", file=sys.stderr)
             continue
+        best = study / "best.yml"
         (entry,) = yaml.safe_load(best.read_text()).values()
         shipped = yaml.safe_load(default_config_path(algo).read_text())[f"{env}@cpu"]
         for key in KEPT_FROM_CPU:
@@ -42,5 +59,3 @@ for algo in ALGO_PATHS:
         header = f"# {algo}: each env's best tuning trial ({args.tuning}), with the steps and evaluations of ENV@cpu.\n"
         (args.conf / f"{algo}.yml").write_text(header + yaml.safe_dump(entries, sort_keys=True, width=10**6))
         print(f"{args.conf / f'{algo}.yml'}: {', '.join(entries)}")
-    elif any((args.tuning / "optuna").glob(f"{algo}-*")):
-        print(f"{algo}: no finished trial yet, left out", file=sys.stderr)

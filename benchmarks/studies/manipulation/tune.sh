@@ -39,4 +39,4 @@ queue() {  # queue ALGO,ALGO,...: every env, these algorithms in turn
 mkdir -p "$out"
 . "$here/queues.sh"
 run_queues tune.sh "$out/"
-python "$here/assemble.py" "$out" "$conf" --envs $envs
+python "$here/assemble.py" "$out" "$conf" --envs $envs --trials "$trials"

@@ -1,0 +1,40 @@
+"""The manipulation study's assemble.py: only a finished tuning study becomes a tuned entry."""
+
+import pathlib
+import subprocess
+import sys
+
+import yaml
+
+ASSEMBLE = pathlib.Path(__file__).parents[1] / "benchmarks" / "studies" / "manipulation" / "assemble.py"
+HEADER = "trial,state,success,steps\n"
+
+
+def _study(root: pathlib.Path, name: str, states: list[str]) -> None:
+    study = root / "optuna" / name
+    study.mkdir(parents=True)
+    rows = "".join(f"{i},{state},0.1,20000\n" for i, state in enumerate(states))
+    (study / "trials.csv").write_text(HEADER + rows)
+    entry = {"batch_size": 512, "n_timesteps": 20000, "eval_freq": 10000, "eval_episodes": 10, "expectile": 0.8}
+    (study / "best.yml").write_text(yaml.safe_dump({"cube-single-play-v0@tuned": entry}))
+
+
+def _assemble(tuning: pathlib.Path, conf: pathlib.Path, trials: int) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ASSEMBLE), str(tuning), str(conf), "--envs", "cube-single-play-v0",
+                           "--trials", str(trials)], capture_output=True, text=True, check=True)
+
+
+def test_assemble_writes_finished_studies_with_the_cpu_entrys_budget(tmp_path) -> None:
+    _study(tmp_path / "tuning", "gcivl-cube-single-play-v0", ["COMPLETE", "FAIL", "COMPLETE", "COMPLETE"])
+    _study(tmp_path / "tuning", "hiql-cube-single-play-v0", ["COMPLETE", "COMPLETE", "RUNNING"])
+    result = _assemble(tmp_path / "tuning", tmp_path / "conf", trials=3)
+
+    (entry,) = yaml.safe_load((tmp_path / "conf" / "gcivl.yml").read_text()).values()
+    shipped = yaml.safe_load((ASSEMBLE.parents[3] / "zoo_configs" / "gcivl.yml").read_text())
+    cpu = shipped["cube-single-play-v0@cpu"]
+    assert entry["expectile"] == 0.8 and entry["batch_size"] == 512  # the trial's own settings
+    assert entry["n_timesteps"] == cpu["n_timesteps"] != 20000  # the comparison's budget, not the trial's
+    assert entry["eval_freq"] == cpu["eval_freq"]
+    # HIQL's study has 2 of its 3 trials: no tuned file that would look final
+    assert not (tmp_path / "conf" / "hiql.yml").exists()
+    assert "hiql on cube-single-play-v0: 2 of 3 trials finished, left out" in result.stderr
