@@ -38,3 +38,37 @@ def test_assemble_writes_finished_studies_with_the_cpu_entrys_budget(tmp_path) -
     # HIQL's study has 2 of its 3 trials: no tuned file that would look final
     assert not (tmp_path / "conf" / "hiql.yml").exists()
     assert "hiql on cube-single-play-v0: 2 of 3 trials finished, left out" in result.stderr
+
+
+def _heads_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("heads", ASSEMBLE.with_name("heads.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_heads_table_reads_each_runs_evaluations_and_late_weights(tmp_path) -> None:
+    import numpy as np
+
+    heads = _heads_module()
+    run = tmp_path / "nfhiql" / "nfhiql" / "cube-single-play-v0_1"
+    run.mkdir(parents=True)
+    np.savez(run / "evaluations.npz", timesteps=np.array([10000, 20000]),
+             task_successes=np.array([[0.0, 0.1, 0.0, 0.0, 0.4], [0.2, 0.4, 0.0, 0.0, 0.9]]))
+    rows = "".join(f"{w},{n}\n" for n, w in [(1000, 0.9), (15000, 0.5), (16000, 0.4), (20000, 0.3)])
+    (run / "progress.csv").write_text("train/high_actor/weight_clipped,train/n_updates\n" + rows)
+    row = next(line for line in heads.table(tmp_path).splitlines() if line.startswith("| nfhiql |"))
+    # 10k: mean of 0.5 / 5 tasks; 20k: 1.5 / 5; weights: the steps after 15k only
+    assert row.rstrip(" |").split(" | ")[2:6] == ["10", "30", "20 / 40 / 0 / 0 / 90", "35%"]
+    assert "| hiql | HIQL's `@cpu` entry (Gaussian actors at both levels) | - | - | - | - |" in heads.table(tmp_path)
+
+
+def test_heads_runs_differ_only_in_their_params(tmp_path) -> None:
+    heads = _heads_module()
+    base = heads.command("nfhiql", tmp_path)
+    assert base[:4] == ["sb3-nfhiql", "train", "--algo", "nfhiql"] and "-params" not in base
+    swapped = heads.command("nfhiql_low_gaussian", tmp_path)
+    assert swapped[:base.index("-f")] == base[:base.index("-f")]
+    assert "low_actor_head='gaussian'" in swapped[-1]
