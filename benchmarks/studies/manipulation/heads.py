@@ -38,6 +38,10 @@ RUNS: dict[str, tuple[str, list[str], str]] = {
     "nfhiql_low_gaussian": ("nfhiql", [
         f"policy_kwargs:dict({VALUE}, high_actor_kwargs={FLOW}, low_actor_head='gaussian', "
         f"low_actor_kwargs={GAUSSIAN})"], "NF-HIQL, HIQL's Gaussian at the low level"),
+    "nfhiql_high_encoder": ("nfhiql", [
+        f"policy_kwargs:dict({VALUE}, high_actor_kwargs=dict(n_couplings=4, hidden=(128, 128), "
+        f"context_encoder=(256, 256, 256)), low_actor_kwargs={FLOW})"],
+        "NF-HIQL, a 3x256 context encoder on the high level's flow (as pointmaze's `@cpu`)"),
     "nfhiql_high_alpha0.3": ("nfhiql", ["high_alpha:0.3"], "NF-HIQL, high-level temperature 0.3 (entry: 3)"),
     "nfhiql_low_nfgcbc_flow": ("nfhiql", [
         f"policy_kwargs:dict({VALUE}, high_actor_kwargs={FLOW}, low_actor_kwargs={NFGCBC_FLOW})"],
