@@ -72,3 +72,8 @@ def test_heads_runs_differ_only_in_their_params(tmp_path) -> None:
     swapped = heads.command("nfhiql_low_gaussian", tmp_path)
     assert swapped[:base.index("-f")] == base[:base.index("-f")]
     assert "low_actor_head='gaussian'" in swapped[-1]
+
+
+def test_the_study_readme_shows_what_heads_table_prints() -> None:
+    study = ASSEMBLE.parent
+    assert _heads_module().table(study / "heads") in (study / "README.md").read_text()
