@@ -200,7 +200,9 @@ _MANIPULATION_CPU: dict[str, dict[str, Any]] = {
     "gcivl": {"policy_kwargs": f"dict(value_hidden={_H}, actor_kwargs=dict(hidden={_H}))"},
     "hiql": {"policy_kwargs": f"dict(value_hidden={_H}, high_actor_kwargs=dict(hidden={_H}), "
                               f"low_actor_kwargs=dict(hidden={_H}))"},
-    "nfhiql": {"policy_kwargs": f"dict(value_hidden={_H}, high_actor_kwargs={_FLOW}, low_actor_kwargs={_FLOW})"},
+    # 0.10.1: the paper authors' settings, as HIQL's entries have OGBench's
+    "nfhiql": {"expectile": 0.9, "high_alpha": 0.3, "low_alpha": 0.3, "subgoal_steps": 40, "subgoal_space": "state",
+               "policy_kwargs": f"dict(value_hidden={_H}, high_actor_kwargs={_FLOW}, low_actor_kwargs={_FLOW})"},
 }
 _MANIPULATION_STEPS = {"n_timesteps": 50000, "batch_size": 256, "compile_losses": True, "eval_episodes": 10,
                        "eval_freq": 10000}
@@ -219,8 +221,8 @@ _MAIN_20K = {
 
 def shipped_resolutions(algo: str) -> dict[str, dict[str, Any]]:
     """``key -> resolved entry`` of today's file: the 0.4.0 table with the tuned CPU entries of 0.4.2, the
-    context encoder of 0.4.9, no archived presets (0.6.0), the manipulation CPU entries of 0.8.0 and NF-HIQL's
-    20k-step main job of 0.10.1."""
+    context encoder of 0.4.9, no archived presets (0.6.0), the manipulation CPU entries of 0.8.0, NF-HIQL's
+    20k-step main job of 0.10.1 and its manipulation entries' authors' settings (0.10.1)."""
     out = expected_resolutions(algo)
     if algo in _TUNED_CPU:
         for env in _PRESET_ENVS["cpu"]:

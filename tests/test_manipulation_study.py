@@ -68,10 +68,14 @@ def test_heads_table_reads_each_runs_evaluations_and_late_weights(tmp_path) -> N
 def test_heads_runs_differ_only_in_their_params(tmp_path) -> None:
     heads = _heads_module()
     base = heads.command("nfhiql", tmp_path)
-    assert base[:4] == ["sb3-nfhiql", "train", "--algo", "nfhiql"] and "-params" not in base
+    assert base[:4] == ["sb3-nfhiql", "train", "--algo", "nfhiql"]
+    # the entry the runs started from is pinned: a later change of the shipped @cpu entry does not move them
+    assert base[base.index("-params") + 1:] == heads.ENTRY_0_10_1
     swapped = heads.command("nfhiql_low_gaussian", tmp_path)
     assert swapped[:base.index("-f")] == base[:base.index("-f")]
-    assert "low_actor_head='gaussian'" in swapped[-1]
+    params = swapped[swapped.index("-params") + 1:]
+    assert params[:-1] == heads.ENTRY_0_10_1 and "low_actor_head='gaussian'" in params[-1]
+    assert "-params" not in heads.command("hiql", tmp_path)
 
 
 def test_the_study_readme_shows_what_heads_table_prints() -> None:

@@ -18,7 +18,10 @@
 # ENV@authors: the paper authors' own JAX settings (docs/DESIGN.md), offered for comparison.
 # Presets are read by `sb3-nfhiql train --preset cpu` and `python -m sb3_nfhiql.zoo --preset cpu`.
 # cube-single-play-v0@cpu and scene-play-v0@cpu: 50k steps at batch 256, evaluated every 10k on 10 episodes per
-# task, with a 3x256 value and flows of 4 couplings of 2x128.
+# task, with a 3x256 value and flows of 4 couplings of 2x128, and the paper authors' settings (as HIQL's take
+# OGBench's): state subgoals 40 steps ahead, expectile 0.9, temperatures 0.3. With HIQL's instead (phi subgoals
+# 10 steps ahead, expectile 0.7, temperatures 3), NF-HIQL was at 0-12% on cube-single at 20k steps where these
+# reach 24% (benchmarks/studies/manipulation/, "Why NF-HIQL is behind HIQL on cube-single").
 
 default: &default
   n_timesteps: 1000000
@@ -136,6 +139,11 @@ cube-single-play-v0@cpu:
   <<: *cube-single
   n_timesteps: 50000
   batch_size: 256
+  expectile: 0.9
+  high_alpha: 0.3
+  low_alpha: 0.3
+  subgoal_steps: 40
+  subgoal_space: state
   compile_losses: true
   eval_episodes: 10
   eval_freq: 10000
@@ -145,6 +153,11 @@ scene-play-v0@cpu:
   <<: *scene
   n_timesteps: 50000
   batch_size: 256
+  expectile: 0.9
+  high_alpha: 0.3
+  low_alpha: 0.3
+  subgoal_steps: 40
+  subgoal_space: state
   compile_losses: true
   eval_episodes: 10
   eval_freq: 10000

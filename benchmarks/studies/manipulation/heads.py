@@ -3,7 +3,8 @@
 Every run is ``sb3-nfhiql train --env cube-single-play-v0 --preset cpu`` at 20k steps, evaluated at 10k and 20k
 on its own episodes (10 per task), training seed 100 (the tuning's), one thread; the runs differ only in what
 ``RUNS`` names. The value function and the batches do not depend on the actors, so every NF-HIQL and HIQL run
-here sees the same advantages step for step: what differs is the model of each level's policy.
+that keeps the entry's value settings sees the same advantages step for step: what differs is the model of each
+level's policy (or, for the last two runs, what the levels are asked to model).
 
     python benchmarks/studies/manipulation/heads.py run OUT [NAME ...]   # trains what OUT lacks, in turn
     python benchmarks/studies/manipulation/heads.py table OUT            # the table, from OUT/NAME/**/evaluations.npz
@@ -28,10 +29,13 @@ FLOW = "dict(n_couplings=4, hidden=(128, 128))"  # the @cpu entry's flows
 GAUSSIAN = "dict(hidden=(256, 256, 256))"  # HIQL's @cpu actors
 NFGCBC_FLOW = ("dict(n_couplings=6, hidden=(256, 256), permutation='lu', layer_norm=True, "
                "context_encoder=(512, 512, 512, 512), context_features=64, noise_std=0.1)")
-# name: (algo, -params, what it is)
+# NF-HIQL's cube entry as these runs started from (0.10.1: HIQL's OGBench settings), pinned under every NF-HIQL run
+# so that the runs stay what they were after the entry took the paper authors' settings.
+ENTRY_0_10_1 = ["expectile:0.7", "high_alpha:3.0", "low_alpha:3.0", "subgoal_steps:10", "subgoal_space:rep"]
+# name: (algo, -params over the entry, what it is)
 RUNS: dict[str, tuple[str, list[str], str]] = {
     "hiql": ("hiql", [], "HIQL's `@cpu` entry (Gaussian actors at both levels)"),
-    "nfhiql": ("nfhiql", [], "NF-HIQL's `@cpu` entry (flows at both levels)"),
+    "nfhiql": ("nfhiql", [], "NF-HIQL's `@cpu` entry of 0.10.1 (flows at both levels, HIQL's settings)"),
     "nfhiql_high_gaussian": ("nfhiql", [
         f"policy_kwargs:dict({VALUE}, high_actor_head='gaussian', high_actor_kwargs={GAUSSIAN}, "
         f"low_actor_kwargs={FLOW})"], "NF-HIQL, HIQL's Gaussian at the high level"),
@@ -46,11 +50,22 @@ RUNS: dict[str, tuple[str, list[str], str]] = {
     "nfhiql_low_nfgcbc_flow": ("nfhiql", [
         f"policy_kwargs:dict({VALUE}, high_actor_kwargs={FLOW}, low_actor_kwargs={NFGCBC_FLOW})"],
         "NF-HIQL, NF-GCBC's flow at the low level"),
+    # The runs below change what the levels are asked to model, not only their heads.
+    "nfhiql_state_subgoals": ("nfhiql", ["subgoal_space:state"],
+                              "NF-HIQL, subgoals in the standardised state (the paper authors' code) instead of phi"),
+    # Expectile and subgoal steps change the value function and the batches: not the same advantages as above.
+    "nfhiql_authors_settings": ("nfhiql", [
+        "subgoal_space:state", "expectile:0.9", "high_alpha:0.3", "low_alpha:0.3", "subgoal_steps:40"],
+        "NF-HIQL, the authors' settings at the `@cpu` sizes: state subgoals, expectile 0.9, temperatures 0.3, "
+        "subgoal steps 40"),
+    "nfhiql_authors_settings_phi": ("nfhiql", ["expectile:0.9", "high_alpha:0.3", "low_alpha:0.3", "subgoal_steps:40"],
+                                    "NF-HIQL, the authors' settings but subgoals in phi (the entry's)"),
 }
 
 
 def command(name: str, out: pathlib.Path) -> list[str]:
     algo, params, _ = RUNS[name]
+    params = (ENTRY_0_10_1 if algo == "nfhiql" else []) + params  # a later key:value wins
     cmd = ["sb3-nfhiql", "train", "--algo", algo, "--env", ENV, "--preset", "cpu", "-n", str(STEPS),
            "--eval-freq", str(STEPS // 2), "--eval-episodes", "10", "--seed", "100", "--threads", "1",
            "--no-progress", "-f", str(out / name)]
