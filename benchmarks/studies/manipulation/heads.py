@@ -1,10 +1,12 @@
-"""Why NF-HIQL is behind HIQL on cube-single: each level's head swapped, one seed, the tuning's budget.
+"""Why NF-HIQL was behind HIQL on cube-single: each level's head swapped, then the settings, one seed, the
+tuning's budget.
 
 Every run is ``sb3-nfhiql train --env cube-single-play-v0 --preset cpu`` at 20k steps, evaluated at 10k and 20k
 on its own episodes (10 per task), training seed 100 (the tuning's), one thread; the runs differ only in what
-``RUNS`` names. The value function and the batches do not depend on the actors, so every NF-HIQL and HIQL run
-that keeps the entry's value settings sees the same advantages step for step: what differs is the model of each
-level's policy (or, for the last two runs, what the levels are asked to model).
+``RUNS`` names, NF-HIQL's over the 0.10.1 entry (``ENTRY_0_10_1``). The value function and the batches do not
+depend on the actors, so every NF-HIQL and HIQL run that keeps the entry's value settings sees the same advantages
+step for step: what differs is the model of each level's policy (or, for the last three runs, what the levels are
+asked to model).
 
     python benchmarks/studies/manipulation/heads.py run OUT [NAME ...]   # trains what OUT lacks, in turn
     python benchmarks/studies/manipulation/heads.py table OUT            # the table, from OUT/NAME/**/evaluations.npz
