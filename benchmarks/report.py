@@ -311,6 +311,21 @@ def manipulation() -> str:
     return "\n".join(lines).rstrip() + "\n" + _provenance("manipulation")
 
 
+def _heads_figures() -> str | None:
+    """Success at 10k / 20k of the cube-single runs that compare NF-HIQL's settings (manipulation/heads/)."""
+    runs = {"NF-HIQL, the authors' settings": "nfhiql_authors_settings", "NF-HIQL, HIQL's": "nfhiql",
+            "HIQL's entry": "hiql"}
+    cells = []
+    for label, name in runs.items():
+        found = sorted((STUDIES / "manipulation" / "heads" / name).glob("**/evaluations.npz"))
+        if not found:
+            return None
+        data = np.load(found[-1])
+        at = {int(t): 100 * float(s.mean()) for t, s in zip(data["timesteps"], data["task_successes"])}
+        cells.append(f"{label} {at.get(10000, float('nan')):.0f} / {at.get(20000, float('nan')):.0f}%")
+    return "; ".join(cells) + " at 10k / 20k"
+
+
 def summary() -> str:
     """The package README's one table: each question's current figure, with a link to its study."""
     link = "[{0}](benchmarks/studies/{0}/)".format
@@ -389,6 +404,11 @@ def summary() -> str:
         curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
                       curve, link("ogbench_parity")))
+    heads = _heads_figures()
+    if heads:
+        cells.append(("NF-HIQL on cube-single-play-v0 at 20k steps: HIQL's settings or the paper authors'? (one seed)",
+                      "the authors': NF-HIQL's `@cpu` entry has them since 0.10.1", heads,
+                      link("manipulation")))
     speed_rows = json.loads((STUDIES / "speed" / "v0.5_step_limit_cpu.json").read_text())["rows"]
     nf = [r["x_limit"] for r in speed_rows if r["algo"] == "nfhiql"]
     cells.append(("An NF-HIQL step against its arithmetic limit (`@cpu` sizes)", "1.4x at best (bf16, 1 thread)"
