@@ -21,7 +21,7 @@
 # task, with a 3x256 value and flows of 4 couplings of 2x128, and the paper authors' settings (as HIQL's take
 # OGBench's): state subgoals 40 steps ahead, expectile 0.9, temperatures 0.3. With HIQL's instead (phi subgoals
 # 10 steps ahead, expectile 0.7, temperatures 3), NF-HIQL was at 0-12% on cube-single at 20k steps where these
-# reach 24% (benchmarks/studies/manipulation/, "Why NF-HIQL is behind HIQL on cube-single").
+# reach 24% (benchmarks/studies/manipulation/, "Why NF-HIQL was behind HIQL on cube-single").
 
 default: &default
   n_timesteps: 1000000

@@ -34,6 +34,8 @@ NFGCBC_FLOW = ("dict(n_couplings=6, hidden=(256, 256), permutation='lu', layer_n
 # NF-HIQL's cube entry as these runs started from (0.10.1: HIQL's OGBench settings), pinned under every NF-HIQL run
 # so that the runs stay what they were after the entry took the paper authors' settings.
 ENTRY_0_10_1 = ["expectile:0.7", "high_alpha:3.0", "low_alpha:3.0", "subgoal_steps:10", "subgoal_space:rep"]
+# The paper authors' settings but for their subgoal space (state), which the runs below take or leave.
+AUTHORS = ["expectile:0.9", "high_alpha:0.3", "low_alpha:0.3", "subgoal_steps:40"]
 # name: (algo, -params over the entry, what it is)
 RUNS: dict[str, tuple[str, list[str], str]] = {
     "hiql": ("hiql", [], "HIQL's `@cpu` entry (Gaussian actors at both levels)"),
@@ -56,11 +58,10 @@ RUNS: dict[str, tuple[str, list[str], str]] = {
     "nfhiql_state_subgoals": ("nfhiql", ["subgoal_space:state"],
                               "NF-HIQL, subgoals in the standardised state (the paper authors' code) instead of phi"),
     # Expectile and subgoal steps change the value function and the batches: not the same advantages as above.
-    "nfhiql_authors_settings": ("nfhiql", [
-        "subgoal_space:state", "expectile:0.9", "high_alpha:0.3", "low_alpha:0.3", "subgoal_steps:40"],
+    "nfhiql_authors_settings": ("nfhiql", ["subgoal_space:state", *AUTHORS],
         "NF-HIQL, the authors' settings at the `@cpu` sizes: state subgoals, expectile 0.9, temperatures 0.3, "
         "subgoal steps 40"),
-    "nfhiql_authors_settings_phi": ("nfhiql", ["expectile:0.9", "high_alpha:0.3", "low_alpha:0.3", "subgoal_steps:40"],
+    "nfhiql_authors_settings_phi": ("nfhiql", AUTHORS,
                                     "NF-HIQL, the authors' settings but subgoals in phi (the entry's)"),
 }
 

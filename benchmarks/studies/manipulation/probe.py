@@ -17,6 +17,7 @@ samples ("mean", what a Gaussian head's mean estimates).
 from __future__ import annotations
 
 import argparse
+import functools
 
 import numpy as np
 import torch as th
@@ -35,6 +36,12 @@ def subgoal_of(p, obs: th.Tensor, goal: th.Tensor) -> th.Tensor:
     if p.subgoal_space == "state":
         return p.state_subgoal(goal)
     return p.goal_rep(p.scale_obs(obs), p.scale_goal(goal))
+
+
+@functools.cache
+def task_env(task: int):
+    """One env per evaluation task, shared by the trace and the success table: building one takes seconds."""
+    return make_goal_env(ENV, task_id=task)
 
 
 @th.no_grad()
@@ -59,8 +66,7 @@ def offline_fit(model: NFHIQL, rows: int) -> list[str]:
 @th.no_grad()
 def rollout(model: NFHIQL, task: int, seed: int) -> list[str]:
     p = model.policy
-    env = make_goal_env(ENV, task_id=task)
-    obs, _ = env.reset(seed=seed)
+    obs, _ = task_env(task).reset(seed=seed)
     goal = th.as_tensor(obs["desired_goal"][None], dtype=th.float32)
     lines, last, success = [], None, False
     for t in range(1000):
@@ -73,7 +79,7 @@ def rollout(model: NFHIQL, task: int, seed: int) -> list[str]:
             lines.append(f"step {t:3d}: |a| {np.linalg.norm(action):.2f}, |subgoal - here| "
                          f"{(z - here).norm().item():.2f}, state moved (max over dims, 20 steps) {moved}")
             last = obs["observation"].copy()
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, _, terminated, truncated, info = task_env(task).step(action)
         success = bool(info.get("is_success", False))
         if terminated or truncated:
             break
@@ -105,14 +111,9 @@ def mean_subgoal(p, obs: th.Tensor, goal: th.Tensor, n: int = 16) -> th.Tensor:
     return z if p.subgoal_space == "state" else length_normalize(z)
 
 
-_ENVS: dict[int, object] = {}  # one env per task: building a manipulation env takes seconds
-
-
 def episode(model: NFHIQL, task: int, seed: int, propose) -> bool:
     p = model.policy
-    if task not in _ENVS:
-        _ENVS[task] = make_goal_env(ENV, task_id=task)
-    env = _ENVS[task]
+    env = task_env(task)
     obs, _ = env.reset(seed=seed)
     goal = th.as_tensor(obs["desired_goal"][None], dtype=th.float32)
     while True:
