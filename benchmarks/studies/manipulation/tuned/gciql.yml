@@ -1,0 +1,21 @@
+# gciql: each env's best tuning trial (benchmarks/studies/manipulation/tuning), with the steps and evaluations of ENV@cpu.
+cube-single-play-v0@tuned:
+  actor_loss: ddpgbc
+  actor_p_curgoal: 0.0
+  actor_p_randomgoal: 0.0
+  actor_p_trajgoal: 1.0
+  alpha: 1.0
+  batch_size: 256
+  compile_losses: true
+  discount: 0.99
+  eval_episodes: 10
+  eval_freq: 10000
+  expectile: 0.9
+  learning_rate: 0.0003
+  n_timesteps: 50000
+  policy: MultiInputPolicy
+  policy_kwargs: dict(value_hidden=(256, 256, 256), actor_kwargs=dict(hidden=(256, 256, 256)))
+  tau: 0.005
+  value_p_curgoal: 0.2
+  value_p_randomgoal: 0.3
+  value_p_trajgoal: 0.5
