@@ -9,6 +9,8 @@ import statistics
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 TASKS = ("1", "2", "3", "4", "5")
 
 
@@ -32,3 +34,18 @@ def wall_times(study: pathlib.Path) -> dict[int, float]:
     """``seed -> seconds`` of each run that exited 0, from the study's ``wall_times.txt``."""
     found = re.findall(r"seed (\d+) rc 0 wall ([\d.]+) s", (study / "wall_times.txt").read_text())
     return {int(seed): float(seconds) for seed, seconds in found}
+
+
+def finished_runs(path: pathlib.Path) -> list[dict[str, Any]]:
+    """The latest row of each finished run of a sweep's ``runs.jsonl`` (none when the file is not there)."""
+    latest: dict[tuple, dict[str, Any]] = {}
+    for line in path.read_text().splitlines() if path.exists() else []:
+        if line.strip():
+            row = json.loads(line)
+            latest[(row["algo"], row["env"], row["fraction"], row["seed"])] = row
+    return [r for r in latest.values() if r.get("status") == "ok" and r.get("success")]
+
+
+def run_figure(row: dict[str, Any]) -> tuple[float, np.ndarray]:
+    """A run's figure: the mean of its last three evaluations, overall (%) and per task."""
+    return 100 * statistics.mean(row["success"][-3:]), 100 * np.mean(row["task_success_curve"][-3:], axis=0)

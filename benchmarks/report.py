@@ -29,7 +29,7 @@ sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests 
 
 from ogbench_parity import last_three  # noqa: E402
 from ogbench_parity import table as parity_table  # noqa: E402
-from record_cells import jsonl, mean_std, task_cell, wall_times  # noqa: E402
+from record_cells import finished_runs, jsonl, mean_std, run_figure, task_cell, wall_times  # noqa: E402
 from report_main_job import (  # noqa: E402
     averaged_spans,
     averaged_table,
@@ -39,6 +39,7 @@ from report_main_job import (  # noqa: E402
     screening_table,
     seeds_table,
 )
+from report_manipulation import claim_cells, comparison, heads_figures  # noqa: E402
 from value_reference import corner_margin  # noqa: E402
 
 from sb3_nfhiql.algos import ALGO_PATHS, display_name  # noqa: E402
@@ -56,16 +57,6 @@ def _provenance(study: str) -> str:
             f"Reproduce: `{meta['command']}` ([{study}](studies/{study}/)).")
 
 
-def _runs(path: pathlib.Path) -> list[dict[str, Any]]:
-    """The latest row of each finished run of a sweep's ``runs.jsonl``."""
-    latest: dict[tuple, dict[str, Any]] = {}
-    for line in path.read_text().splitlines():
-        if line.strip():
-            row = json.loads(line)
-            latest[(row["algo"], row["env"], row["fraction"], row["seed"])] = row
-    return [r for r in latest.values() if r.get("status") == "ok" and r.get("success")]
-
-
 def _budget_rows() -> list[dict[str, Any]]:
     return jsonl(STUDIES / "time_budget" / "rows.jsonl")
 
@@ -76,14 +67,9 @@ def _value_rows() -> list[dict[str, Any]]:
 
 def _data_figures(regime: str) -> dict[tuple[str, float], list[float]]:
     """``(algo, fraction) -> each seed's figure`` (in seed order) of one regime of the data study."""
-    rows = sorted(_runs(STUDIES / "data_efficiency" / regime / "runs.jsonl"), key=lambda r: r["seed"])
-    return {(a, f): [_last_three(r)[0] for r in rows if r["algo"] == a and r["fraction"] == f]
+    rows = sorted(finished_runs(STUDIES / "data_efficiency" / regime / "runs.jsonl"), key=lambda r: r["seed"])
+    return {(a, f): [run_figure(r)[0] for r in rows if r["algo"] == a and r["fraction"] == f]
             for a in ("nfhiql", "hiql") for f in (1.0, 0.5)}
-
-
-def _last_three(row: dict[str, Any]) -> tuple[float, np.ndarray]:
-    """A run's figure: the mean of its last three evaluations, overall (%) and per task."""
-    return 100 * statistics.mean(row["success"][-3:]), 100 * np.mean(row["task_success_curve"][-3:], axis=0)
 
 
 # ---- the tables ---------------------------------------------------------------------------------------------
@@ -129,9 +115,9 @@ def learning() -> str:
     lines = ["| data | method | success | task 1 | task 2 | task 3 | task 4 | task 5 |",
              "|---|---|---|---|---|---|---|---|"]
     for regime, label in (("full1000", "1000 episodes"), ("scarce100", "100 episodes")):
-        rows = [r for r in _runs(STUDIES / "data_efficiency" / regime / "runs.jsonl") if r["fraction"] == 1.0]
+        rows = [r for r in finished_runs(STUDIES / "data_efficiency" / regime / "runs.jsonl") if r["fraction"] == 1.0]
         for algo in ("nfhiql", "hiql"):
-            figures = [_last_three(r) for r in rows if r["algo"] == algo]
+            figures = [run_figure(r) for r in rows if r["algo"] == algo]
             per_task = np.mean([t for _, t in figures], axis=0)
             cells = " | ".join(f"{v:.0f}" for v in per_task)
             lines.append(f"| {label} | {NAMES[algo]} | {mean_std([o for o, _ in figures])} | {cells} |")
@@ -278,52 +264,8 @@ def parity() -> str:
 
 def manipulation() -> str:
     """The comparison on the manipulation tasks: every method at 100% and 50% of the episodes, per task at 100%,
-    and the drop with its bootstrap interval; what has not run yet is named."""
-    meta = json.loads((STUDIES / "manipulation" / "study.json").read_text())
-    n_seeds = len(meta["seed_list"])
-    lines = []
-    for env in meta["envs"]:
-        path = STUDIES / "manipulation" / env / "runs.jsonl"
-        rows = _runs(path) if path.exists() else []
-        lines += [f"**{env}** (success %, mean of the last three evaluations; mean ± std over seeds, n seeds)", ""]
-        if rows:
-            lines += ["| method | 100% | 50% | drop [95%] | task 1 | task 2 | task 3 | task 4 | task 5 |",
-                      "|---|---|---|---|---|---|---|---|---|"]
-        missing = []
-        for algo in meta["algos"]:
-            figures = {f: [_last_three(r) for r in sorted(rows, key=lambda r: r["seed"])
-                           if r["algo"] == algo and r["fraction"] == f] for f in (1.0, 0.5)}
-            done = {f: len(figures[f]) for f in figures}
-            if done[1.0] < n_seeds or done[0.5] < n_seeds:
-                missing.append(f"{NAMES[algo]} ({done[1.0]} + {done[0.5]} of {n_seeds} + {n_seeds})")
-            if not figures[1.0]:
-                continue
-            full = [o for o, _ in figures[1.0]]
-            half = [o for o, _ in figures[0.5]]
-            drop = (f"{statistics.mean(full) - statistics.mean(half):+.1f} {_interval([full, half], _drop)}"
-                    if half else "-")
-            per_task = " | ".join(f"{v:.0f}" for v in np.mean([t for _, t in figures[1.0]], axis=0))
-            lines.append(f"| {NAMES[algo]} | {mean_std(full)} (n={len(full)}) | "
-                         + (f"{mean_std(half)} (n={len(half)})" if half else "-") + f" | {drop} | {per_task} |")
-        if missing:
-            lines.append(("\n" if rows else "") + f"Still to run (finished runs at 100% + 50%): {', '.join(missing)}.")
-        lines.append("")
-    return "\n".join(lines).rstrip() + "\n" + _provenance("manipulation")
-
-
-def _heads_figures() -> str | None:
-    """Success at 10k / 20k of the cube-single runs that compare NF-HIQL's settings (manipulation/heads/)."""
-    runs = {"NF-HIQL, the authors' settings": "nfhiql_authors_settings", "NF-HIQL, HIQL's": "nfhiql",
-            "HIQL's entry": "hiql"}
-    cells = []
-    for label, name in runs.items():
-        found = sorted((STUDIES / "manipulation" / "heads" / name).glob("**/evaluations.npz"))
-        if not found:
-            return None
-        data = np.load(found[-1])
-        at = {int(t): 100 * float(s.mean()) for t, s in zip(data["timesteps"], data["task_successes"])}
-        cells.append(f"{label} {at.get(10000, float('nan')):.0f} / {at.get(20000, float('nan')):.0f}%")
-    return "; ".join(cells) + " at 10k / 20k"
+    the drop with its bootstrap interval and the half-data claim; what has not run yet is named."""
+    return comparison(STUDIES / "manipulation") + _provenance("manipulation")
 
 
 def summary() -> str:
@@ -404,7 +346,8 @@ def summary() -> str:
         curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
                       curve, link("ogbench_parity")))
-    heads = _heads_figures()
+    cells += [(q, a, f, link("manipulation")) for q, a, f in claim_cells(STUDIES / "manipulation")]
+    heads = heads_figures(STUDIES / "manipulation")
     if heads:
         cells.append(("NF-HIQL on cube-single-play-v0 at 20k steps: HIQL's settings or the paper authors'? (one seed)",
                       "the authors': NF-HIQL's `@cpu` entry has them since 0.10.1", heads,

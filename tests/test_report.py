@@ -119,3 +119,28 @@ def test_the_main_jobs_limits_table_is_what_far_tasks_prints() -> None:
     assert len(rows) == 13
     readme = (BENCHMARKS / "studies" / "main_job" / "README.md").read_text()
     assert [row for row in rows if row not in readme] == [], "paste far_tasks.py's table into the README"
+
+
+def test_the_half_data_claim_needs_both_methods_on_paired_seeds_and_an_interval_that_excludes_zero() -> None:
+    """The paper's claim reads (HIQL's drop - NF-HIQL's) over the seeds that finished both fractions: no row until
+    each method has one, no verdict on one seed, and a verdict only where the bootstrap interval excludes 0."""
+    from report_manipulation import half_data_claim
+
+    def row(algo, fraction, seed, final):
+        return dict(algo=algo, fraction=fraction, seed=seed, success=[final] * 3, task_success_curve=[[final] * 5] * 3)
+
+    nf = [row("nfhiql", f, s, v) for s, (a, b) in enumerate([(0.4, 0.39), (0.36, 0.35), (0.38, 0.36)])
+          for f, v in ((1.0, a), (0.5, b))]
+    hiql = [row("hiql", f, s, v) for s, (a, b) in enumerate([(0.2, 0.04), (0.22, 0.08), (0.18, 0.02)])
+            for f, v in ((1.0, a), (0.5, b))]
+    assert half_data_claim(nf) is None
+    assert half_data_claim(nf + [row("hiql", 1.0, 0, 0.2)]) is None  # HIQL's seed 0 has no 50% run yet
+    answer, figure = half_data_claim(nf[:2] + hiql[:2])
+    assert answer == "no verdict yet (1 seed)" and "[no interval: 1 seed]" in figure
+    answer, figure = half_data_claim(nf + hiql)
+    assert answer == "holds: NF-HIQL loses less than HIQL"
+    assert figure.startswith("drops (100% -> 50%): NF-HIQL +1.3 (n=3), HIQL +15.3 (n=3); HIQL's - NF-HIQL's +14.0 [")
+    swapped = [dict(r, algo="hiql" if r["algo"] == "nfhiql" else "nfhiql") for r in nf + hiql]
+    assert half_data_claim(swapped)[0] == "reversed: NF-HIQL loses more than HIQL"
+    same = nf + [dict(r, algo="hiql") for r in nf]
+    assert half_data_claim(same)[0].startswith("not measurable here")

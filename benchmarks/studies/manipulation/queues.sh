@@ -1,5 +1,5 @@
 # Sourced by run.sh and tune.sh: generate every env's dataset once, then run the caller's `queue` function once per
-# queue, side by side, each into its own log.
+# queue, side by side, each into its own log (appended to).
 #
 #     run_queues SCRIPT LOG_PREFIX   (uses the caller's $envs, $queues and queue())
 
@@ -11,7 +11,7 @@ run_queues() {
             echo "$script: error: generating $env failed (see ${prefix}generate.log)" >&2; exit 1; }
     done
     for q in $queues; do
-        queue "$q" > "${prefix}${q//,/-}.log" 2>&1 &
+        queue "$q" >> "${prefix}${q//,/-}.log" 2>&1 &  # appended: a resumed study keeps its earlier runs' lines
     done
     echo "queues started: $queues (logs: ${prefix}QUEUE.log)"
     wait
