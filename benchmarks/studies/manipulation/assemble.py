@@ -19,6 +19,7 @@ from sb3_nfhiql.algos import ALGO_PATHS
 from sb3_nfhiql.hyperparams import default_config_path
 
 KEPT_FROM_CPU = ("n_timesteps", "eval_freq", "eval_episodes")
+REPO = pathlib.Path(__file__).resolve().parents[3]
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("tuning", type=pathlib.Path, help="tune.sh's OUT (holds optuna/ALGO-ENV/best.yml)")
@@ -34,6 +35,14 @@ def finished_trials(study: pathlib.Path) -> int:
         return 0
     with table.open(newline="") as f:
         return sum(row["state"] == "COMPLETE" for row in csv.DictReader(f))
+
+
+def shown(path: pathlib.Path) -> pathlib.Path:
+    """``path`` from the repository's root when it is inside it: the header does not change with the checkout."""
+    try:
+        return path.resolve().relative_to(REPO)
+    except ValueError:
+        return path
 
 
 args.conf.mkdir(parents=True, exist_ok=True)
@@ -56,6 +65,7 @@ for algo in ALGO_PATHS:
                 entry.pop(key, None)
         entries[f"{env}@tuned"] = entry
     if entries:
-        header = f"# {algo}: each env's best tuning trial ({args.tuning}), with the steps and evaluations of ENV@cpu.\n"
+        header = (f"# {algo}: each env's best tuning trial ({shown(args.tuning)}), with the steps and evaluations"
+                  " of ENV@cpu.\n")
         (args.conf / f"{algo}.yml").write_text(header + yaml.safe_dump(entries, sort_keys=True, width=10**6))
         print(f"{args.conf / f'{algo}.yml'}: {', '.join(entries)}")
