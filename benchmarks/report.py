@@ -39,7 +39,7 @@ from report_main_job import (  # noqa: E402
     screening_table,
     seeds_table,
 )
-from report_manipulation import claim_cells, comparison, heads_figures  # noqa: E402
+from report_manipulation import claim_cells, comparison, heads_figures, tuning_cells  # noqa: E402
 from value_reference import corner_margin  # noqa: E402
 
 from sb3_nfhiql.algos import ALGO_PATHS, display_name  # noqa: E402
@@ -346,7 +346,8 @@ def summary() -> str:
         curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
                       curve, link("ogbench_parity")))
-    cells += [(q, a, f, link("manipulation")) for q, a, f in claim_cells(STUDIES / "manipulation")]
+    cells += [(q, a, f, link("manipulation")) for q, a, f in
+              tuning_cells(STUDIES / "manipulation") + claim_cells(STUDIES / "manipulation")]
     heads = heads_figures(STUDIES / "manipulation")
     if heads:
         cells.append(("NF-HIQL on cube-single-play-v0 at 20k steps: HIQL's settings or the paper authors'? (one seed)",

@@ -7,6 +7,7 @@ Every function reads ``benchmarks/studies/manipulation/`` (passed in, so that a 
 
 from __future__ import annotations
 
+import csv
 import json
 import pathlib
 import statistics
@@ -20,6 +21,7 @@ from sb3_nfhiql.algos import ALGO_PATHS, display_name
 from compare import _drop, _drop_difference, _interval, bootstrap_interval
 
 NAMES = {name: display_name(name) for name in ALGO_PATHS}
+TUNING_TRIALS = 5  # tune.sh's budget per study: a study with fewer finished trials is still running
 
 
 def _figures(rows: list[dict[str, Any]], algo: str) -> dict[float, list[tuple[float, np.ndarray]]]:
@@ -104,6 +106,29 @@ def claim_cells(study: pathlib.Path) -> list[tuple[str, str, str]]:
         claim = half_data_claim(finished_runs(study / env / "runs.jsonl"))
         if claim:
             cells.append((f"Half the episodes on {env} (tuned `@cpu` entries, 50k steps): the paper's claim", *claim))
+    return cells
+
+
+def tuning_cells(study: pathlib.Path) -> list[tuple[str, str, str]]:
+    """The package README's row for each env whose tuning studies (``tuning/optuna/ALGO-ENV/trials.csv``) have all
+    finished their trials: the methods ranked by their best trial, on the tuning episodes (the objective, not a
+    held-out figure)."""
+    meta = json.loads((study / "study.json").read_text())
+    cells = []
+    for env in meta["envs"]:
+        tables = [study / "tuning" / "optuna" / f"{algo}-{env}" / "trials.csv" for algo in meta["algos"]]
+        if not all(t.exists() for t in tables):
+            continue
+        done = {}
+        for algo, table in zip(meta["algos"], tables):
+            with table.open(newline="") as f:
+                done[algo] = [100 * float(r["success"]) for r in csv.DictReader(f) if r["state"] == "COMPLETE"]
+        if min(len(v) for v in done.values()) < TUNING_TRIALS:
+            continue
+        ranked = sorted(done, key=lambda a: max(done[a]), reverse=True)
+        cells.append((f"The best of an equal search on {env} ({TUNING_TRIALS} trials of 20k steps each, one seed, the "
+                      "tuning episodes)", " > ".join(NAMES[a] for a in ranked),
+                      ", ".join(f"{NAMES[a]} {max(done[a]):.0f}%" for a in ranked)))
     return cells
 
 

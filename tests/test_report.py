@@ -144,3 +144,27 @@ def test_the_half_data_claim_needs_both_methods_on_paired_seeds_and_an_interval_
     assert half_data_claim(swapped)[0] == "reversed: NF-HIQL loses more than HIQL"
     same = nf + [dict(r, algo="hiql") for r in nf]
     assert half_data_claim(same)[0].startswith("not measurable here")
+
+
+def test_the_tuning_row_ranks_the_methods_once_every_study_of_an_env_has_finished(tmp_path) -> None:
+    """Each method's best finished trial, ranked; an env with a study short of its trials (or none) has no row."""
+    from report_manipulation import TUNING_TRIALS, tuning_cells
+
+    study = tmp_path / "manipulation"
+    study.mkdir()
+    (study / "study.json").write_text(json.dumps({"envs": ["cube", "scene"], "algos": ["nfgcbc", "gciql"]}))
+
+    def trials(algo, env, values, failed=0):
+        folder = study / "tuning" / "optuna" / f"{algo}-{env}"
+        folder.mkdir(parents=True)
+        rows = ["trial,state,success"] + [f"{i},COMPLETE,{v}" for i, v in enumerate(values)]
+        rows += [f"{len(values) + i},FAIL," for i in range(failed)]
+        (folder / "trials.csv").write_text("\n".join(rows) + "\n")
+
+    trials("nfgcbc", "cube", [0.5, 0.64] + [0.1] * (TUNING_TRIALS - 2), failed=1)
+    trials("gciql", "cube", [0.12] + [0.0] * (TUNING_TRIALS - 1))
+    trials("nfgcbc", "scene", [0.3] * TUNING_TRIALS)
+    trials("gciql", "scene", [0.2] * (TUNING_TRIALS - 1))  # still running
+    (cell,) = tuning_cells(study)
+    assert cell == (f"The best of an equal search on cube ({TUNING_TRIALS} trials of 20k steps each, one seed, the "
+                    "tuning episodes)", "NF-GCBC > GCIQL", "NF-GCBC 64%, GCIQL 12%")
