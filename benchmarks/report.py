@@ -368,7 +368,8 @@ SECTIONS: dict[str, Callable[[], str]] = {
     "manipulation": manipulation, "summary": summary,
 }
 # Which blocks each committed file holds.
-RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "budget_search", "value", "parity", "speed"],
+RECORDS = {RECORD: ["main_job", "learning", "data", "budget", "budget_search", "value", "parity", "manipulation",
+                    "speed"],
            HERE.parent / "README.md": ["summary"]}
 
 
