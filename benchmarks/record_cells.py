@@ -11,7 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from sb3_nfhiql.algos import ALGO_PATHS, display_name
+
 TASKS = ("1", "2", "3", "4", "5")
+NAMES = {name: display_name(name) for name in ALGO_PATHS}  # how every table names a method
 
 
 def mean_std(values: Sequence[float], sign: str = "") -> str:

@@ -29,7 +29,7 @@ sys.path.insert(0, str(HERE))  # the sibling scripts below, also when the tests 
 
 from ogbench_parity import last_three  # noqa: E402
 from ogbench_parity import table as parity_table  # noqa: E402
-from record_cells import finished_runs, jsonl, mean_std, run_figure, task_cell, wall_times  # noqa: E402
+from record_cells import NAMES, finished_runs, jsonl, mean_std, run_figure, task_cell, wall_times  # noqa: E402
 from report_main_job import (  # noqa: E402
     averaged_spans,
     averaged_table,
@@ -42,13 +42,10 @@ from report_main_job import (  # noqa: E402
 from report_manipulation import claim_cells, comparison, heads_figures, tuning_cells  # noqa: E402
 from value_reference import corner_margin  # noqa: E402
 
-from sb3_nfhiql.algos import ALGO_PATHS, display_name  # noqa: E402
-
 from compare import _drop, _drop_difference, _interval  # noqa: E402
 
 STUDIES = HERE / "studies"
 RECORD = HERE / "README.md"
-NAMES = {name: display_name(name) for name in ALGO_PATHS}
 
 
 def _provenance(study: str) -> str:

@@ -14,13 +14,10 @@ import statistics
 from typing import Any
 
 import numpy as np
-from record_cells import finished_runs, mean_std, run_figure
-
-from sb3_nfhiql.algos import ALGO_PATHS, display_name
+from record_cells import NAMES, finished_runs, mean_std, run_figure
 
 from compare import _drop, _drop_difference, _interval, bootstrap_interval
 
-NAMES = {name: display_name(name) for name in ALGO_PATHS}
 TUNING_TRIALS = 5  # tune.sh's budget per study: a study with fewer finished trials is still running
 
 
