@@ -41,11 +41,7 @@ def wall_times(study: pathlib.Path) -> dict[int, float]:
 
 def finished_runs(path: pathlib.Path) -> list[dict[str, Any]]:
     """The latest row of each finished run of a sweep's ``runs.jsonl`` (none when the file is not there)."""
-    latest: dict[tuple, dict[str, Any]] = {}
-    for line in path.read_text().splitlines() if path.exists() else []:
-        if line.strip():
-            row = json.loads(line)
-            latest[(row["algo"], row["env"], row["fraction"], row["seed"])] = row
+    latest = {(row["algo"], row["env"], row["fraction"], row["seed"]): row for row in jsonl(path)}
     return [r for r in latest.values() if r.get("status") == "ok" and r.get("success")]
 
 
