@@ -146,18 +146,23 @@ def _last_three_per_task(row: dict[str, Any]) -> Any:
     return np.mean(row["task_success_curve"][-3:], axis=0)
 
 
+def _steps(t: int) -> str:
+    return f"{t // 1000}k" if t >= 1000 else str(t)
+
+
 def _each_run(rows: list[dict[str, Any]], tasks: list[str], algos: list[str], fractions: list[float]) -> list[str]:
     # The per-seed values behind every mean, with what reproduces a run (its threads) and what it cost.
     lines = ["\n**Each run** (success % at each evaluation; the figure is the mean of the last three)\n",
              "| task | algorithm | fraction | seed | success at each evaluation | figure | per task, last three "
-             "| threads | seconds |",
+             "| threads | seconds (of a resumed run: from its checkpoint on) |",
              "|---|---|---|---|---|---|---|---|---|"]
     order = {key: i for i, key in enumerate(itertools.product(tasks, algos, fractions))}
     for r in sorted(rows, key=lambda r: (order[r["task"], r["algo"], r["fraction"]], r["seed"])):
-        curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" if t >= 1000 else f"{t}: {100 * v:.0f}"
-                          for t, v in zip(r["timesteps"], r["success"]))
+        curve = ", ".join(f"{_steps(t)}: {100 * v:.0f}" for t, v in zip(r["timesteps"], r["success"]))
         per_task = task_cell(_last_three_per_task(r)) if r.get("task_success_curve") else "-"
         seconds = f"{r['seconds']:.0f}" if r.get("seconds") is not None else "-"
+        if r.get("resumed_at"):  # the seconds of the last process only
+            seconds += f" (from {_steps(r['resumed_at'])})"
         lines.append(f"| {r['task']} | {display_name(r['algo'])} | {int(100 * r['fraction'])}% | {r['seed']} | "
                      f"{curve} | {100 * r['final']:.1f} | {per_task} | {r.get('threads', '-')} | {seconds} |")
     return lines

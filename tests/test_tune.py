@@ -390,13 +390,16 @@ def test_a_stopped_sweep_run_resumes_from_its_checkpoint(tiny, tmp_path) -> None
                            eval_episodes=1, dataset=None, dataset_episodes=None, data_dir=None,
                            conf_file=str(tiny["conf"]), log_folder=tmp_path, threads=1, device="cpu", params=None)
     assert spec["flags"]["save_freq"] == 2  # checkpoints at each evaluation
-    run = pathlib.Path(run_one(spec)["run_dir"])
+    first = run_one(spec)
+    assert first["resumed_at"] is None
+    run = pathlib.Path(first["run_dir"])
     straight = get_algo("nfhiql").load(run / f"{ENV}.zip", device="cpu")
     assert stopped_run(spec) is None  # finished: nothing to resume
     (run / f"{ENV}.zip").unlink(), (run / "rl_model_4_steps.zip").unlink()  # as if stopped after step 2
     assert stopped_run(spec) == run
     row = run_one(spec)
     assert row["status"] == "ok" and row["run_dir"] == str(run) and row["timesteps"] == [2, 4], row
+    assert row["resumed_at"] == 2  # its seconds are those of steps 2-4 only
     assert "--resume-from" in pathlib.Path(row["log"]).read_text()
     resumed = get_algo("nfhiql").load(run / f"{ENV}.zip", device="cpu")
     assert resumed.num_timesteps == 4

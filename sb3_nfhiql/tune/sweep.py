@@ -127,8 +127,10 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     :param spec: the key fields, ``flags`` (:class:`~sb3_nfhiql.run_config.TrainFlags` as plain data), ``log``
         (the log file) and ``settings``
     """
+    from sb3_nfhiql.runs import latest_checkpoint
+
     started = time.time()
-    row = {**_failed_row(spec), "error": None, "host": socket.gethostname()}
+    row = {**_failed_row(spec), "error": None, "host": socket.gethostname(), "resumed_at": None}
     log = pathlib.Path(spec["log"])
     log.parent.mkdir(parents=True, exist_ok=True)
     run_dir: pathlib.Path | None = None
@@ -142,6 +144,9 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
             stopped = stopped_run(spec)
             if stopped is not None:
                 flags = dataclasses.replace(flags, resume_from=str(stopped))
+                # The row's seconds are this process's: without the step it started at, a resumed run's seconds
+                # would read as the cost of the whole run.
+                row["resumed_at"] = latest_checkpoint(stopped)[1]
             print(flags.command_line(), flush=True)
             try:
                 run_dir = training.train(flags)
