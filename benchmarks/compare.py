@@ -187,9 +187,10 @@ def report(out: pathlib.Path) -> str:
         vals = [100 * r["final"] for r in rows if (r["algo"], r["task"], r["fraction"]) == (algo, task, fraction)]
         if not vals:
             return vals, "-"
-        sd = statistics.stdev(vals) if len(vals) > 1 else 0.0
+        if len(vals) == 1:  # one seed shows no spread: no "± 0.0" that would read as none
+            return vals, f"{vals[0]:.1f} (n=1)"
         seeds = ", ".join(f"{v:.0f}" for v in vals)
-        return vals, f"{statistics.mean(vals):.1f} ± {sd:.1f} (n={len(vals)}: {seeds})"
+        return vals, f"{statistics.mean(vals):.1f} ± {statistics.stdev(vals):.1f} (n={len(vals)}: {seeds})"
 
     lines = []
     for fraction in fractions:

@@ -34,6 +34,8 @@ from typing import Any
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from record_cells import mean_std  # noqa: E402
+
 from ogbench_reference import WorkerProcess, impls_error, resolve_impls, venv_error, venv_python  # noqa: E402
 
 WORKER = HERE / "ogbench_agent_worker.py"
@@ -171,9 +173,6 @@ def table(runs: list[dict[str, Any]], other_runs: Sequence[dict[str, Any]] = ())
     import statistics
 
     from sb3_nfhiql.algos import display_name
-
-    def mean_std(values: list[float]) -> str:
-        return f"{statistics.mean(values):.1f} ± {statistics.stdev(values) if len(values) > 1 else 0.0:.1f}"
 
     steps = sorted({p["step"] for r in runs for p in r["curve"]})
     settings = runs[0]["ours"] or runs[0]["ogbench"]

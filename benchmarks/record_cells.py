@@ -18,9 +18,11 @@ NAMES = {name: display_name(name) for name in ALGO_PATHS}  # how every table nam
 
 
 def mean_std(values: Sequence[float], sign: str = "") -> str:
-    """``mean ± std`` over seeds, one decimal (std 0 for a single value); ``sign="+"`` signs the mean."""
-    sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return f"{statistics.mean(values):{sign}.1f} ± {sd:.1f}"
+    """``mean ± std`` over seeds, one decimal; a single value alone (a std of 0 would read as no spread, where
+    one seed cannot show any); ``sign="+"`` signs the mean."""
+    if len(values) == 1:
+        return f"{values[0]:{sign}.1f}"
+    return f"{statistics.mean(values):{sign}.1f} ± {statistics.stdev(values):.1f}"
 
 
 def task_cell(fractions: Sequence[float]) -> str:

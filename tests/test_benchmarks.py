@@ -58,7 +58,7 @@ def test_report_reads_the_sweep_rows(tmp_path) -> None:
             row("hiql", 0, [0.0, 0.2, 0.2, 0.2]), row("hiql", 1, [], "failed")]
     (tmp_path / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows))
     table = report(tmp_path)
-    assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2: 60, 90) | 20.0 ± 0.0 (n=1: 20) |" in table
+    assert "| pointmaze-medium-navigate-v0 | 75.0 ± 21.2 (n=2: 60, 90) | 20.0 (n=1) |" in table
 
 
 def test_report_gives_no_interval_from_one_seed(tmp_path) -> None:

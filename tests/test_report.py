@@ -74,7 +74,7 @@ def test_the_manipulation_table_reads_finished_pairs_and_names_what_is_missing(t
     text = report.manipulation()
     assert "| NF-GCBC | 70.0 ± 14.1 (n=2) | 50.0 ± 0.0 (n=2) | +20.0 [" in text
     assert "| 70 | 70 | 70 | 70 | 70 |" in text  # per task at 100%: the mean over seeds
-    assert "| GCIQL | 40.0 ± 0.0 (n=1) | - | - | 40 | 40 | 40 | 40 | 40 |" in text
+    assert "| GCIQL | 40.0 (n=1) | - | - | 40 | 40 | 40 | 40 | 40 |" in text
     assert "Still to run (finished runs at 100% + 50%): GCIQL (1 + 0 of 2 + 2)." in text
     scene = text[text.index("**scene**"):]
     assert "| method |" not in scene and "NF-GCBC (0 + 0 of 2 + 2), GCIQL (0 + 0 of 2 + 2)" in scene

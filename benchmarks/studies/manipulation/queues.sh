@@ -5,9 +5,12 @@
 
 run_queues() {
     local script=$1 prefix=$2 env q
+    # One generating process per queue, as the queues will use a core each (a file does not depend on it: each
+    # episode is seeded by its index): cube-single in ~16 minutes on two cores, ~30 on one.
+    local workers; workers=$(wc -w <<< "$queues")
     for env in $envs; do  # once, before two queues could race for the same file
         echo "dataset $env (log: ${prefix}generate.log)"
-        sb3-nfhiql generate --env "$env" >> "${prefix}generate.log" 2>&1 || {
+        sb3-nfhiql generate --env "$env" --n-workers "$workers" >> "${prefix}generate.log" 2>&1 || {
             echo "$script: error: generating $env failed (see ${prefix}generate.log)" >&2; exit 1; }
     done
     for q in $queues; do

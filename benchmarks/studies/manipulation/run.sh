@@ -6,7 +6,7 @@
 # Two queues side by side, one CPU and one torch thread each (QUEUES: comma-separated algorithms per queue; the
 # default splits the cost about evenly: a flow step costs several Gaussian ones). Each queue goes env by env, seed
 # by seed, both fractions of one seed in turn, so a stopped study holds whole pairs. The datasets are generated
-# first, once (cube-single: ~30 min on one core, scene: ~45 min).
+# first, once, a process per queue (cube-single: ~16 min on two cores, ~30 on one; scene: ~45 on one).
 #
 # Resumable, across machines too: before each env the finished runs committed in RESULTS/ENV are restored into
 # OUT/ENV/runs.jsonl; a stopped run continues from its latest checkpoint (every evaluation); after every pair the
