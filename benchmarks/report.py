@@ -39,7 +39,7 @@ from report_main_job import (  # noqa: E402
     screening_table,
     seeds_table,
 )
-from report_manipulation import claim_cells, comparison, heads_figures, tuning_cells  # noqa: E402
+from report_manipulation import claim_cells, comparison, heads_figures, ranking_cells, tuning_cells  # noqa: E402
 from value_reference import corner_margin  # noqa: E402
 
 from compare import _drop, _drop_difference, _interval  # noqa: E402
@@ -344,7 +344,8 @@ def summary() -> str:
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",
                       curve, link("ogbench_parity")))
     cells += [(q, a, f, link("manipulation")) for q, a, f in
-              tuning_cells(STUDIES / "manipulation") + claim_cells(STUDIES / "manipulation")]
+              tuning_cells(STUDIES / "manipulation") + ranking_cells(STUDIES / "manipulation")
+              + claim_cells(STUDIES / "manipulation")]
     heads = heads_figures(STUDIES / "manipulation")
     if heads:
         cells.append(("NF-HIQL on cube-single-play-v0 at 20k steps: HIQL's settings or the paper authors'? (one seed)",

@@ -94,6 +94,26 @@ def comparison(study: pathlib.Path) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+def ranking_cells(study: pathlib.Path) -> list[tuple[str, str, str]]:
+    """The package README's row for each env with a finished run at 100%: the methods in the order of their mean
+    over seeds (an order, not a verdict: the figure gives each spread), and which are still short of their seeds."""
+    meta = json.loads((study / "study.json").read_text())
+    n_seeds = len(meta["seed_list"])
+    cells = []
+    for env in meta["envs"]:
+        rows = finished_runs(study / env / "runs.jsonl")
+        full = {a: [o for o, _ in _figures(rows, a)[1.0]] for a in meta["algos"]}
+        ranked = sorted((a for a in full if full[a]), key=lambda a: statistics.mean(full[a]), reverse=True)
+        if not ranked:
+            continue
+        short = [f"{NAMES[a]} {len(full[a])} of {n_seeds} seeds" for a in ranked if len(full[a]) < n_seeds]
+        short += [f"{NAMES[a]} not run" for a in full if not full[a]]
+        answer = "by mean: " + ", ".join(NAMES[a] for a in ranked) + (f" (so far: {'; '.join(short)})" if short else "")
+        cells.append((f"The methods on {env}, all the episodes (tuned `@cpu` entries, 50k steps)", answer,
+                      ", ".join(f"{NAMES[a]} {mean_std(full[a])} (n={len(full[a])})" for a in ranked)))
+    return cells
+
+
 def claim_cells(study: pathlib.Path) -> list[tuple[str, str, str]]:
     """The package README's rows for the half-data claim, one per env that has an answer: question, answer,
     figure."""

@@ -78,6 +78,12 @@ def test_the_manipulation_table_reads_finished_pairs_and_names_what_is_missing(t
     assert "Still to run (finished runs at 100% + 50%): GCIQL (1 + 0 of 2 + 2)." in text
     scene = text[text.index("**scene**"):]
     assert "| method |" not in scene and "NF-GCBC (0 + 0 of 2 + 2), GCIQL (0 + 0 of 2 + 2)" in scene
+    from report_manipulation import ranking_cells
+
+    (row_cube,) = ranking_cells(study)  # scene has no run: no row
+    assert row_cube == ("The methods on cube, all the episodes (tuned `@cpu` entries, 50k steps)",
+                        "by mean: NF-GCBC, GCIQL (so far: GCIQL 1 of 2 seeds)",
+                        "NF-GCBC 70.0 ± 14.1 (n=2), GCIQL 40.0 (n=1)")
 
 
 def test_the_main_job_tables_read_the_last_model_and_each_screened_run(tmp_path) -> None:
