@@ -26,7 +26,7 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
-from record_cells import task_cell
+from record_cells import mean_std, task_cell
 
 from sb3_nfhiql.algos import ALGO_PATHS, display_name
 
@@ -187,10 +187,8 @@ def report(out: pathlib.Path) -> str:
         vals = [100 * r["final"] for r in rows if (r["algo"], r["task"], r["fraction"]) == (algo, task, fraction)]
         if not vals:
             return vals, "-"
-        if len(vals) == 1:  # one seed shows no spread: no "± 0.0" that would read as none
-            return vals, f"{vals[0]:.1f} (n=1)"
-        seeds = ", ".join(f"{v:.0f}" for v in vals)
-        return vals, f"{statistics.mean(vals):.1f} ± {statistics.stdev(vals):.1f} (n={len(vals)}: {seeds})"
+        seeds = ": " + ", ".join(f"{v:.0f}" for v in vals) if len(vals) > 1 else ""  # one seed: its value is the mean
+        return vals, f"{mean_std(vals)} (n={len(vals)}{seeds})"
 
     lines = []
     for fraction in fractions:
