@@ -258,3 +258,55 @@ def test_parity_runner_trains_evaluates_and_skips_finished_runs(tmp_path, monkey
     assert "skip ours gcbc seed 0" in capsys.readouterr().out
     assert len(ogbench_parity.read_runs(out / "runs.jsonl")) == 1
     assert "| GCBC | ours | " in (out / "report.md").read_text()
+
+
+def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> None:
+    """The manipulation study's session plan: estimates from whole finished runs only (a resumed run's seconds are
+    partial), pair-completing runs first, nothing over the budget, no run without its entry, and a script that
+    runs exactly the planned runs."""
+    import importlib.util
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "studies" / "manipulation" / "plan.py"
+    spec = importlib.util.spec_from_file_location("manipulation_plan", path)
+    plan = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, plan)  # its dataclass looks its module up there
+    spec.loader.exec_module(plan)
+
+    study, conf = tmp_path / "study", tmp_path / "conf"
+    (study / "a").mkdir(parents=True)
+    conf.mkdir()
+    (study / "study.json").write_text(json.dumps(dict(envs=["a", "b"], algos=["x", "y"], seed_list=[0, 1])))
+    rows = [dict(algo="x", env="a", fraction=1.0, seed=0, status="ok", seconds=600, resumed_at=None),
+            dict(algo="x", env="a", fraction=0.5, seed=0, status="ok", seconds=1200, resumed_at=None),
+            dict(algo="y", env="a", fraction=1.0, seed=0, status="ok", seconds=60, resumed_at=20000),
+            dict(algo="y", env="a", fraction=1.0, seed=1, status="failed", seconds=5, resumed_at=None)]
+    (study / "a" / "runs.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    for algo in ("x", "y"):
+        (conf / f"{algo}.yml").write_text("a@tuned:\n  n_timesteps: 10\na@cpu:\n  n_timesteps: 5\n")
+
+    runs = plan.remaining_runs(study, plan.entries(conf, "tuned"))
+    assert {(r.algo, r.fraction, r.seed): r.minutes for r in runs} == {
+        ("x", 1.0, 1): 15.0, ("x", 0.5, 1): 15.0, ("y", 0.5, 0): None, ("y", 1.0, 1): None, ("y", 0.5, 1): None}
+    assert [r.completes_pair for r in runs if r.algo == "y"] == [True, False, False]
+    queues, left = plan.pack(runs, cores=1, minutes=20, margin=1.1)
+    assert [(r.algo, r.fraction, r.seed) for r in queues[0]] == [("x", 1.0, 1)]  # 2 x 16.5 min > 20
+    assert len(left) == 4
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(tmp_path / "data"))
+    script = tmp_path / "plan.sh"
+    args = ["--minutes", "40", "--study", str(study), "-conf", str(conf), "--write", str(script)]
+    assert plan.main(args) == 1  # a's dataset is not cached: generating it takes 30 of the 40 minutes
+    assert "datasets to generate first: a (budget for runs: 10 min)" in capsys.readouterr().out
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "a.npz").write_bytes(b"")
+    assert plan.main(args + ["--cores", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "not startable, no 'tuned' entry" in out and "x on b, y on b" in out
+    text = script.read_text()
+    assert text.count("sb3-nfhiql sweep") == 2
+    assert "taskset -c 0 sb3-nfhiql sweep --algos x --envs a --fractions 1.0 --seeds 1" in text
+    assert "taskset -c 1 sb3-nfhiql sweep --algos x --envs a --fractions 0.5 --seeds 1" in text
+    assert f"conf={conf}" in text and "preset=tuned" in text
+    assert plan.main(["--minutes", "0", "--study", str(study)]) == 2
+    assert "--minutes: expected a positive number, found 0.0" in capsys.readouterr().err

@@ -13,6 +13,8 @@
 # report (table.md, curves.png) and every run's evaluations are published to RESULTS/ENV
 # (benchmarks/publish_study.py). Commit RESULTS to carry the study to the next machine; the record's tables
 # (`python benchmarks/report.py --write`) read it.
+# A stopped run's checkpoints stay on its machine: for a session that may be the machine's last, plan.py picks
+# the runs that can finish in its minutes and writes their script instead.
 #
 # Ray runs its workers at nice 15: beside other work they get only what it leaves (RAY_worker_niceness=0 to
 # compete for the CPUs on equal terms).

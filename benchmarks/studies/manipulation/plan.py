@@ -1,0 +1,197 @@
+"""Which of the comparison's remaining runs fit in one session, and the script that runs them.
+
+A run's checkpoints live on its machine only, so a session that may be its machine's last should start only runs
+that can finish before it ends. This reads the committed study (``study.json`` and each env's ``runs.jsonl``),
+estimates every remaining run from the finished ones (median seconds of the same method on the same env, runs
+that did not resume; else the same method on another env; else unknown, left out), and packs them onto the
+cores: runs that complete a seed's pair of fractions first (the half-data drop compares paired seeds), then the
+lowest seeds, each onto the least-loaded core it fits on.
+
+    python benchmarks/studies/manipulation/plan.py --minutes 150                   # the plan
+    python benchmarks/studies/manipulation/plan.py --minutes 150 --write plan.sh   # and its script: bash plan.sh
+
+The script runs ``run.sh``'s command per run (its OUT, RESULTS, CONF and PRESET, the same defaults as the study's
+command), one core and one torch thread per queue, and publishes after every run; it first generates a dataset
+that is not cached (``GENERATE_MINUTES`` of the budget) and restores the committed runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shlex
+import statistics
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import yaml
+
+from sb3_nfhiql.datasets.cache import default_cache_dir
+
+HERE = pathlib.Path(__file__).resolve().parent
+TUNED = "benchmarks/studies/manipulation/tuned"  # as run.sh's CONF: the script runs from the repository
+# Measured on the 2-core VM with one process per core (cube-single: 16 min); scene's is an estimate from its
+# 46 minutes on one core shared with four other runs.
+GENERATE_MINUTES = {"cube-single-play-v0": 16.0, "scene-play-v0": 30.0}
+
+
+@dataclass
+class Run:
+    algo: str
+    env: str
+    fraction: float
+    seed: int
+    minutes: float | None  # the estimate; None when no run of the method has finished anywhere yet
+    completes_pair: bool
+    estimated_on: str | None = None  # the env whose runs gave the estimate, where it is not this run's
+
+    def label(self) -> str:
+        return f"{self.algo} {self.env} {self.fraction:g} seed {self.seed}"
+
+    def estimate(self) -> str:
+        if self.minutes is None:
+            return "no estimate: no run of it finished yet"
+        return f"~{self.minutes:.0f} min" + (f", from {self.estimated_on}" if self.estimated_on else "")
+
+
+def _rows(path: pathlib.Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    latest = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            latest[row["algo"], row["env"], row["fraction"], row["seed"]] = row
+    return [r for r in latest.values() if r.get("status") == "ok"]
+
+
+def entries(conf: pathlib.Path, preset: str) -> set[tuple[str, str]]:
+    """``(algo, env)`` of every ``ENV@PRESET`` entry in the zoo files of ``conf``: the runs that can start."""
+    found = set()
+    for path in conf.glob("*.yml"):
+        for key in yaml.safe_load(path.read_text()) or {}:
+            env, _, name = key.partition("@")
+            if name == preset:
+                found.add((path.stem, env))
+    return found
+
+
+def remaining_runs(study: pathlib.Path, startable: set[tuple[str, str]]) -> list[Run]:
+    """Every run of the study that has not finished and has its entry in ``startable``, with its estimate."""
+    meta = json.loads((study / "study.json").read_text())
+    rows = [r for env in meta["envs"] for r in _rows(study / env / "runs.jsonl")]
+    done = {(r["algo"], r["env"], r["fraction"], r["seed"]) for r in rows}
+    whole = [r for r in rows if r.get("resumed_at") is None and r.get("seconds")]  # a resumed run's are partial
+
+    def estimate(algo: str, env: str) -> tuple[float | None, str | None]:
+        for same_env in (True, False):
+            found = [r for r in whole if r["algo"] == algo and (r["env"] == env) == same_env]
+            if found:
+                return statistics.median(r["seconds"] for r in found) / 60, None if same_env else found[0]["env"]
+        return None, None
+
+    runs = []
+    for env in meta["envs"]:
+        for seed in meta["seed_list"]:
+            for algo in meta["algos"]:
+                for fraction in (1.0, 0.5):
+                    if (algo, env, fraction, seed) not in done and (algo, env) in startable:
+                        minutes, on = estimate(algo, env)
+                        pairs = (algo, env, 1.5 - fraction, seed) in done
+                        runs.append(Run(algo, env, fraction, seed, minutes, pairs, on))
+    return runs
+
+
+def pack(runs: list[Run], cores: int, minutes: float, margin: float) -> tuple[list[list[Run]], list[Run]]:
+    """``(runs per core, left out)``: each run, pair-completing ones and low seeds first, onto the least-loaded
+    core where ``margin`` x its estimate still fits in ``minutes``."""
+    queues: list[list[Run]] = [[] for _ in range(cores)]
+    load = [0.0] * cores
+    left = []
+    for run in sorted(runs, key=lambda r: (not r.completes_pair, r.seed, -(r.minutes or 0))):
+        core = min(range(cores), key=load.__getitem__)
+        if run.minutes is None or load[core] + margin * run.minutes > minutes:
+            left.append(run)
+            continue
+        queues[core].append(run)
+        load[core] += margin * run.minutes
+    return queues, left
+
+
+def script(queues: list[list[Run]], generate: list[str], conf: pathlib.Path, preset: str) -> str:
+    """The bash script of a plan: datasets, restore, then one background queue per core."""
+    lines = ["#!/usr/bin/env bash", "# Written by benchmarks/studies/manipulation/plan.py; run from the repository.",
+             "set -uo pipefail",
+             'out=${OUT:-benchmarks/out/manipulation}; results=${RESULTS:-benchmarks/studies/manipulation}',
+             f"conf={shlex.quote(str(conf))}; preset={shlex.quote(preset)}",
+             "export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1", 'mkdir -p "$out"']
+    lines += [f"sb3-nfhiql generate --env {env} --n-workers {len(queues)} || exit 1" for env in generate]
+    envs = sorted({run.env for queue in queues for run in queue})
+    lines += [f'python benchmarks/publish_study.py restore "$out/{env}" "$results/{env}"' for env in envs]
+    for core, queue in enumerate(queues):
+        if not queue:
+            continue
+        steps = []
+        for run in queue:
+            env = shlex.quote(run.env)
+            steps.append(f'taskset -c {core} sb3-nfhiql sweep --algos {run.algo} --envs {env} '
+                         f'--fractions {run.fraction} --seeds {run.seed} --preset "$preset" -conf "$conf" '
+                         f'--cpus-per-run 1 --num-cpus 1 -f "$out/{env}"; '
+                         f'python benchmarks/compare.py --report-only --out "$out/{env}" > /dev/null; '
+                         f'python benchmarks/publish_study.py publish "$out/{env}" "$results/{env}"')
+        lines.append(f'( {"; ".join(steps)} ) >> "$out.core{core}.log" 2>&1 &')
+    lines += ['echo "queues started (logs: $out.coreN.log)"', "wait"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, required=True, help="time left for runs, per core")
+    parser.add_argument("--cores", type=int, default=2, help="queues side by side, one core each")
+    parser.add_argument("--margin", type=float, default=1.1, help="each estimate times this (default 1.1)")
+    parser.add_argument("--study", type=pathlib.Path, default=HERE, help="the committed study folder")
+    parser.add_argument("-conf", "--conf", type=pathlib.Path, default=pathlib.Path(TUNED),
+                        help=f"the folder of zoo files the runs train (default: {TUNED})")
+    parser.add_argument("--preset", default="tuned", help="the entry of each env the runs train (ENV@PRESET)")
+    parser.add_argument("--write", type=pathlib.Path, help="also write the plan's bash script here")
+    args = parser.parse_args(argv)
+    for name in ("minutes", "cores", "margin"):
+        if getattr(args, name) <= 0:
+            print(f"plan.py: error: --{name}: expected a positive number, found {getattr(args, name)}",
+                  file=sys.stderr)
+            return 2
+    if not (args.study / "study.json").exists():
+        print(f"plan.py: error: --study: expected a folder with study.json, found {args.study}", file=sys.stderr)
+        return 2
+    meta = json.loads((args.study / "study.json").read_text())
+    startable = entries(args.conf, args.preset)
+    runs = remaining_runs(args.study, startable)
+    envs = sorted({run.env for run in runs if run.minutes is not None})
+    generate = [env for env in envs if not (default_cache_dir() / f"{env}.npz").exists()]
+    budget = args.minutes - sum(GENERATE_MINUTES.get(env, 30.0) for env in generate)
+    queues, left = pack(runs, args.cores, budget, args.margin)
+    if generate:
+        print(f"datasets to generate first: {', '.join(generate)} (budget for runs: {budget:.0f} min)")
+    for core, queue in enumerate(queues):
+        total = sum(run.minutes for run in queue)
+        print(f"core {core} (~{total:.0f} min): "
+              + ("; ".join(f"{r.label()} ({r.estimate()})" for r in queue) or "nothing fits"))
+    for run in left:
+        print(f"left for a later session: {run.label()} ({run.estimate()})")
+    missing = [f"{algo} on {env}" for env in meta["envs"] for algo in meta["algos"] if (algo, env) not in startable]
+    if missing:
+        print(f"not startable, no {args.preset!r} entry in {args.conf}: " + ", ".join(missing))
+    if args.write:
+        if not any(queues):
+            print("plan.py: error: --write: no run fits in the budget, nothing to write", file=sys.stderr)
+            return 1
+        planned = [env for env in generate if any(r.env == env for q in queues for r in q)]
+        args.write.write_text(script(queues, planned, args.conf, args.preset))
+        print(f"wrote {args.write}: bash {args.write}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
