@@ -5,7 +5,8 @@ that can finish before it ends. This reads the committed study (``study.json`` a
 estimates every remaining run from the finished ones (median seconds of the same method on the same env, runs
 that did not resume; else the same method on another env; else unknown, left out), and packs them onto the
 cores: runs that complete a seed's pair of fractions first (the half-data drop compares paired seeds), then the
-lowest seeds, each onto the least-loaded core it fits on.
+lowest seeds, each onto the least-loaded core it fits on. A run still in flight counts as remaining (only the
+committed rows are read): plan when none is running, or after publishing the ones that finished.
 
     python benchmarks/studies/manipulation/plan.py --minutes 150                   # the plan
     python benchmarks/studies/manipulation/plan.py --minutes 150 --write plan.sh   # and its script: bash plan.sh
