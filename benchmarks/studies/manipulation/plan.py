@@ -33,8 +33,8 @@ from sb3_nfhiql.datasets.cache import default_cache_dir
 
 HERE = pathlib.Path(__file__).resolve().parent
 TUNED = "benchmarks/studies/manipulation/tuned"  # as run.sh's CONF: the script runs from the repository
-# Measured on the 2-core VM with one process per core (cube-single: 16 min); scene's is an estimate from its
-# 46 minutes on one core shared with four other runs.
+# Measured on the 2-core VM: cube-single with one process per core, 16 min; scene with one process on a quiet
+# core, ~30 min (two processes would take less: not measured, so the budget keeps 30).
 GENERATE_MINUTES = {"cube-single-play-v0": 16.0, "scene-play-v0": 30.0}
 
 
