@@ -25,11 +25,11 @@ import shlex
 import statistics
 import sys
 from dataclasses import dataclass
-from typing import Any
 
 import yaml
 
 from sb3_nfhiql.datasets.cache import default_cache_dir
+from sb3_nfhiql.tune.sweep import read_runs
 
 HERE = pathlib.Path(__file__).resolve().parent
 TUNED = "benchmarks/studies/manipulation/tuned"  # as run.sh's CONF: the script runs from the repository
@@ -57,17 +57,6 @@ class Run:
         return f"~{self.minutes:.0f} min" + (f", from {self.estimated_on}" if self.estimated_on else "")
 
 
-def _rows(path: pathlib.Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    latest = {}
-    for line in path.read_text().splitlines():
-        if line.strip():
-            row = json.loads(line)
-            latest[row["algo"], row["env"], row["fraction"], row["seed"]] = row
-    return [r for r in latest.values() if r.get("status") == "ok"]
-
-
 def entries(conf: pathlib.Path, preset: str) -> set[tuple[str, str]]:
     """``(algo, env)`` of every ``ENV@PRESET`` entry in the zoo files of ``conf``: the runs that can start."""
     found = set()
@@ -82,7 +71,7 @@ def entries(conf: pathlib.Path, preset: str) -> set[tuple[str, str]]:
 def remaining_runs(study: pathlib.Path, startable: set[tuple[str, str]]) -> list[Run]:
     """Every run of the study that has not finished and has its entry in ``startable``, with its estimate."""
     meta = json.loads((study / "study.json").read_text())
-    rows = [r for env in meta["envs"] for r in _rows(study / env / "runs.jsonl")]
+    rows = [r for env in meta["envs"] for r in read_runs(study / env).values() if r["status"] == "ok"]
     done = {(r["algo"], r["env"], r["fraction"], r["seed"]) for r in rows}
     whole = [r for r in rows if r.get("resumed_at") is None and r.get("seconds")]  # a resumed run's are partial
 
