@@ -21,7 +21,7 @@ optuna = require("optuna")  # after the arguments: --help works without the extr
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 journals = sorted((args.tuning / "optuna").glob("*/journal.log"))
 if args.env:
-    journals = [j for j in journals if j.parent.name.endswith(args.env)]
+    journals = [j for j in journals if j.parent.name.endswith("-" + args.env)]
 if not journals:
     sys.exit(f"trials.py: error: no study journal under {args.tuning / 'optuna'} (tuning: expected tune.sh's OUT)")
 
