@@ -31,10 +31,13 @@ for journal in journals:
     store = journal_storage(journal)
     for name in optuna.get_all_study_names(store):
         study = optuna.load_study(study_name=name, storage=store)
-        for trial, row in zip(study.get_trials(deepcopy=False), trial_rows(study)):
-            evals = " / ".join(f"{v:.0%} at {s // 1000}k" for s, v in sorted(trial.intermediate_values.items()))
-            params = ", ".join(f"{k.removeprefix('param:')} {v:.3g}" if isinstance(v, float)
-                               else f"{k.removeprefix('param:')} {v}" for k, v in row.items() if k.startswith("param:"))
+        rows = trial_rows(study)
+        # By number, not zipped with the rows: a queue may append a trial to the journal between the two reads.
+        evaluations = {t.number: t.intermediate_values for t in study.get_trials(deepcopy=False)}
+        for row in rows:
+            evals = " / ".join(f"{v:.0%} at {s // 1000}k" for s, v in sorted(evaluations[row["trial"]].items()))
+            params = ", ".join(f"{k.removeprefix('param:')} {f'{v:.3g}' if isinstance(v, float) else v}"
+                               for k, v in row.items() if k.startswith("param:"))
             notes = [f"retry of {row['retry_of']}"] if "retry_of" in row else []
             notes += ["the entry itself"] if "entry" in row else []
             print(f"| {name} | {row['trial']}{' (' + ', '.join(notes) + ')' if notes else ''} | {row['state']} "
