@@ -78,6 +78,20 @@ def evaluated_run_folders(out: pathlib.Path) -> Iterator[tuple[pathlib.Path, dic
             yield evals.parent, args, float(args.get("dataset_fraction") or 1.0)
 
 
+def _planned_steps(run_dir: pathlib.Path, args: dict[str, Any]) -> int | None:
+    """The steps a run was started for: ``-n`` when given, else its entry's ``n_timesteps`` (``config.yml``, the
+    resolved hyperparameters; ``args.yml`` holds ``None`` when the command left ``-n`` out)."""
+    import yaml
+
+    if args.get("n_timesteps") is not None:
+        return int(args["n_timesteps"])
+    for config in sorted(run_dir.glob("*/config.yml")):
+        steps = (yaml.safe_load(config.read_text()) or {}).get("n_timesteps")
+        if steps is not None:
+            return int(steps)
+    return None
+
+
 def unfinished_runs(out: pathlib.Path, finished: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Run folders ``out/ALGO/ENV_N`` with evaluations but no finished row: a stopped or still running study's
     progress, which its next run resumes from the latest checkpoint.
@@ -99,7 +113,7 @@ def unfinished_runs(out: pathlib.Path, finished: list[dict[str, Any]]) -> list[d
         with np.load(run_dir / "evaluations.npz") as data:
             tasks = np.asarray(data["task_successes"], float)
             runs.append({"algo": args["algo"], "task": args["env"], "fraction": fraction,
-                         "seed": args["seed"], "n_timesteps": args.get("n_timesteps"), "run_dir": str(run_dir),
+                         "seed": args["seed"], "n_timesteps": _planned_steps(run_dir, args), "run_dir": str(run_dir),
                          "timesteps": [int(t) for t in data["timesteps"]], "success": tasks.mean(axis=1).tolist()})
     return runs
 
@@ -247,7 +261,7 @@ def report(out: pathlib.Path) -> str:
         for r in unfinished:
             curve = ", ".join(f"{t // 1000}k: {100 * v:.0f}" for t, v in zip(r["timesteps"], r["success"]))
             lines.append(f"| {r['task']} | {display_name(r['algo'])} | {int(100 * r['fraction'])}% | {r['seed']} | "
-                         f"{r['timesteps'][-1] if r['timesteps'] else 0} of {r['n_timesteps']} | {curve} |")
+                         f"{r['timesteps'][-1] if r['timesteps'] else 0} of {r['n_timesteps'] or '?'} | {curve} |")
     table = "\n".join(lines)
     (out / "table.md").write_text(table + "\n")
 

@@ -119,6 +119,25 @@ def test_unfinished_run_in_a_folder_a_restored_row_names(tmp_path) -> None:
     assert (unfinished["seed"], unfinished["success"]) == (1, [0.4])
 
 
+def test_unfinished_run_started_without_steps_reads_its_entry(tmp_path) -> None:
+    """A run started without ``-n`` has ``n_timesteps: null`` in args.yml; its planned steps are its entry's, from
+    the resolved config.yml beside it (the report printed "of None" before)."""
+    import numpy as np
+    import yaml
+
+    folder = tmp_path / "nfhiql" / "ENV_1" / "ENV"
+    folder.mkdir(parents=True)
+    (folder / "args.yml").write_text(yaml.safe_dump(dict(algo="nfhiql", env="scene-play-v0", seed=0,
+                                                         dataset_fraction=0.5, n_timesteps=None)))
+    (folder / "config.yml").write_text(yaml.safe_dump(dict(n_timesteps=50000, batch_size=256)))
+    np.savez(folder.parent / "evaluations.npz", timesteps=[10000], task_successes=[[1, 0, 0, 0, 0]])
+    (unfinished,) = unfinished_runs(tmp_path, [])
+    assert unfinished["n_timesteps"] == 50000
+    (tmp_path / "runs.jsonl").write_text(json.dumps(dict(algo="nfhiql", env="scene-play-v0", fraction=1.0, seed=0,
+                                                         status="ok", timesteps=[10000], success=[0.1])))
+    assert "| scene-play-v0 | NF-HIQL | 50% | 0 | 10000 of 50000 | 10k: 20 |" in report(tmp_path)
+
+
 def test_gpu_check_runs_its_code_path_on_cpu(tmp_path, monkeypatch) -> None:
     """benchmarks/gpu_check.py is the one prepared device script: here it must at least run end to end."""
     import gpu_check
