@@ -81,12 +81,12 @@ def evaluated_run_folders(out: pathlib.Path) -> Iterator[tuple[pathlib.Path, dic
 def _planned_steps(run_dir: pathlib.Path, args: dict[str, Any]) -> int | None:
     """The steps a run was started for: ``-n`` when given, else its entry's ``n_timesteps`` (``config.yml``, the
     resolved hyperparameters; ``args.yml`` holds ``None`` when the command left ``-n`` out)."""
-    import yaml
+    from sb3_nfhiql.run_files import read_run_file
 
     if args.get("n_timesteps") is not None:
         return int(args["n_timesteps"])
     for config in sorted(run_dir.glob("*/config.yml")):
-        steps = (yaml.safe_load(config.read_text()) or {}).get("n_timesteps")
+        steps = (read_run_file(config) or {}).get("n_timesteps")
         if steps is not None:
             return int(steps)
     return None
