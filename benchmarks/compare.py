@@ -69,12 +69,12 @@ def evaluated_run_folders(out: pathlib.Path) -> Iterator[tuple[pathlib.Path, dic
 
     :param out: the comparison's folder
     """
-    import yaml
+    from sb3_nfhiql.run_files import read_run_file
 
     for evals in sorted(out.glob("*/*/evaluations.npz")):
         args_files = sorted(evals.parent.glob("*/args.yml"))
         if args_files:
-            args = yaml.safe_load(args_files[0].read_text())
+            args = read_run_file(args_files[0])
             yield evals.parent, args, float(args.get("dataset_fraction") or 1.0)
 
 
