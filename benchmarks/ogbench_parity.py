@@ -166,10 +166,18 @@ def last_three(curve: list[dict[str, Any]]) -> float:
     return sum(point["overall"] for point in tail) / len(tail)
 
 
+def tasks_last_three(curves: Sequence[list[dict[str, Any]]]) -> str:
+    """Each task's success over the last three evaluations, mean over the runs: ``80/0/0/0/0`` (an env's overall
+    figure can hide that only one of its tasks is solved)."""
+    per_run = [[sum(p["tasks"][i] for p in curve[-3:]) / len(curve[-3:]) for i in range(len(curve[-1]["tasks"]))]
+               for curve in curves]
+    return "/".join(f"{sum(run[i] for run in per_run) / len(per_run):.0f}" for i in range(len(per_run[0])))
+
+
 def table(runs: list[dict[str, Any]], other_runs: Sequence[dict[str, Any]] = ()) -> list[str]:
     """The markdown table of one env's runs (the study's report.md and the results record print the same): per
-    method and side the mean success at each evaluation step, the last three evaluations per seed and the seconds
-    per 1k updates; then one row per ``other_runs`` entry (a ``train`` run, :func:`train_run_row`)."""
+    method and side the mean success at each evaluation step, the last three evaluations per seed and per task, and
+    the seconds per 1k updates; then one row per ``other_runs`` entry (a ``train`` run, :func:`train_run_row`)."""
     import statistics
 
     from sb3_nfhiql.algos import display_name
@@ -178,7 +186,8 @@ def table(runs: list[dict[str, Any]], other_runs: Sequence[dict[str, Any]] = ())
     settings = runs[0]["ours"] or runs[0]["ogbench"]
     lines = [f"**{runs[0]['env']}** (batch {settings['batch_size']}, {runs[0]['eval_episodes']} episodes per task)",
              "", "| method | side | " + " | ".join(f"{s // 1000}k" for s in steps)
-             + " | last three (per seed) | s per 1k steps |", "|---|---|" + "---|" * (len(steps) + 2)]
+             + " | last three (per seed) | per task, last three | s per 1k steps |",
+             "|---|---|" + "---|" * (len(steps) + 3)]
     for algo in dict.fromkeys(r["algo"] for r in runs):
         for side, label in (("ours", "ours"), ("ogbench", "OGBench JAX")):
             group = sorted((r for r in runs if (r["algo"], r["side"]) == (algo, side)), key=lambda r: r["seed"])
@@ -191,11 +200,12 @@ def table(runs: list[dict[str, Any]], other_runs: Sequence[dict[str, Any]] = ())
             finals = [last_three(r["curve"]) for r in group]
             speed = statistics.mean(r["curve"][-1]["train_seconds"] / r["steps"] * 1000 for r in group)
             lines.append(f"| {display_name(algo)} | {label} | " + " | ".join(cells) + f" | {mean_std(finals)} "
-                         f"({', '.join(f'{f:.0f}' for f in finals)}) | {speed:.1f} |")
+                         f"({', '.join(f'{f:.0f}' for f in finals)}) | {tasks_last_three([r['curve'] for r in group])} "
+                         f"| {speed:.1f} |")
     for run in other_runs:
         cells = [next((f"{p['overall']:.1f}" for p in run["curve"] if p["step"] == step), "-") for step in steps]
         lines.append(f"| {display_name(run['algo'])} | ours, `train` (seed {run['seed']}, {run['entry']}) | "
-                     + " | ".join(cells) + f" | - | {run['seconds_per_1k']:.1f} |")
+                     + " | ".join(cells) + f" | - | - | {run['seconds_per_1k']:.1f} |")
     return lines
 
 

@@ -279,6 +279,24 @@ def test_parity_runner_trains_evaluates_and_skips_finished_runs(tmp_path, monkey
     assert "| GCBC | ours | " in (out / "report.md").read_text()
 
 
+def test_parity_table_gives_each_task_over_the_last_three_evaluations() -> None:
+    """An env's overall figure can come from one task alone (scene at 50k steps): the parity table says so, per task,
+    the mean over seeds of each run's last three evaluations."""
+    import ogbench_parity
+
+    def run(seed: int, task1: list[float]) -> dict:
+        curve = [dict(step=1000 * (i + 1), overall=t / 5, tasks=[t, 0.0, 10.0 * seed, 0.0, 0.0], train_seconds=10.0)
+                 for i, t in enumerate(task1)]
+        return dict(env="e", algo="gcivl", side="ogbench", seed=seed, steps=4000, eval_episodes=10, curve=curve,
+                    ours=None, ogbench=dict(batch_size=256))
+
+    runs = [run(0, [100.0, 80.0, 70.0, 90.0]), run(1, [0.0, 60.0, 60.0, 60.0])]
+    # seed 0's task 1 over its last three: 80; seed 1's: 60; task 3: 0 and 10 -> 70/0/5/0/0
+    assert ogbench_parity.tasks_last_three([r["curve"] for r in runs]) == "70/0/5/0/0"
+    (row,) = [line for line in ogbench_parity.table(runs) if line.startswith("| GCIVL | OGBench JAX |")]
+    assert row.endswith("| 70/0/5/0/0 | 2.5 |")
+
+
 def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> None:
     """The manipulation study's session plan: estimates from whole finished runs only (a resumed run's seconds are
     partial), pair-completing runs first, nothing over the budget, no run without its entry, and a script that
