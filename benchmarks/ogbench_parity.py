@@ -184,7 +184,8 @@ def table(runs: list[dict[str, Any]], other_runs: Sequence[dict[str, Any]] = ())
 
     steps = sorted({p["step"] for r in runs for p in r["curve"]})
     settings = runs[0]["ours"] or runs[0]["ogbench"]
-    lines = [f"**{runs[0]['env']}** (batch {settings['batch_size']}, {runs[0]['eval_episodes']} episodes per task)",
+    lines = [f"**{runs[0]['env']}** (batch {settings['batch_size']}, {runs[0]['eval_episodes']} episodes per task, "
+             f"{max(r['steps'] for r in runs) // 1000}k updates)",
              "", "| method | side | " + " | ".join(f"{s // 1000}k" for s in steps)
              + " | last three (per seed) | per task, last three | s per 1k steps |",
              "|---|---|" + "---|" * (len(steps) + 3)]

@@ -265,6 +265,32 @@ def manipulation() -> str:
     return comparison(STUDIES / "manipulation") + _provenance("manipulation")
 
 
+def parity_cells(parity_runs: list[dict], study_link: str) -> list[tuple[str, str, str, str]]:
+    """The summary's rows of the parity study: one per env, method and number of updates run by both sides, with
+    its verdict (at parity when the gap of the means is within the seeds' spread; none on fewer than 2 seeds)."""
+    cells = []
+    # By steps too: a longer run of one side (where an env's tasks open) is no seed of the equal-steps comparison.
+    for env, algo, steps in dict.fromkeys((r["env"], r["algo"], r["steps"]) for r in parity_runs):
+        finals = {side: [last_three(r["curve"]) for r in parity_runs
+                         if (r["env"], r["algo"], r["steps"], r["side"]) == (env, algo, steps, side)]
+                  for side in ("ours", "ogbench")}
+        if not (finals["ours"] and finals["ogbench"]):
+            continue
+        gap = statistics.mean(finals["ours"]) - statistics.mean(finals["ogbench"])
+        spread = max(max(v) - min(v) for v in finals.values())
+        if min(len(v) for v in finals.values()) < 2:
+            answer = f"no verdict yet: {'within' if abs(gap) <= 10 else 'beyond'} 10 points on too few seeds"
+        else:
+            answer = ("at parity: the gap is within the seeds' spread" if abs(gap) <= spread
+                      else f"ours {'ahead' if gap > 0 else 'behind'} by more than the seeds' spread")
+        cells.append((f"{NAMES[algo]} on {env} beside OGBench's JAX {NAMES[algo]} (same data, sizes, {steps // 1000}k "
+                      "steps, episodes)", answer,
+                      f"last three evaluations: ours {mean_std(finals['ours'])} (n={len(finals['ours'])}), "
+                      f"OGBench {mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
+                      study_link))
+    return cells
+
+
 def summary() -> str:
     """The package README's one table: each question's current figure, with a link to its study."""
     link = "[{0}](benchmarks/studies/{0}/)".format
@@ -321,24 +347,7 @@ def summary() -> str:
                           f"{mean_std(margin['ours'], '+')}, OGBench {mean_std(margin['ogbench'], '+')}",
                           link("value_reference")))
     parity_runs = [r for path in sorted((STUDIES / "ogbench_parity").glob("*/runs.jsonl")) for r in jsonl(path)]
-    for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in parity_runs):
-        finals = {side: [last_three(r["curve"]) for r in parity_runs
-                         if (r["env"], r["algo"], r["side"]) == (env, algo, side)] for side in ("ours", "ogbench")}
-        if not (finals["ours"] and finals["ogbench"]):
-            continue
-        steps = max(r["steps"] for r in parity_runs if (r["env"], r["algo"]) == (env, algo))
-        gap = statistics.mean(finals["ours"]) - statistics.mean(finals["ogbench"])
-        spread = max(max(v) - min(v) for v in finals.values())
-        if min(len(v) for v in finals.values()) < 2:
-            answer = f"no verdict yet: {'within' if abs(gap) <= 10 else 'beyond'} 10 points on too few seeds"
-        else:
-            answer = ("at parity: the gap is within the seeds' spread" if abs(gap) <= spread
-                      else f"ours {'ahead' if gap > 0 else 'behind'} by more than the seeds' spread")
-        cells.append((f"{NAMES[algo]} on {env} beside OGBench's JAX {NAMES[algo]} (same data, sizes, {steps // 1000}k "
-                      "steps, episodes)", answer,
-                      f"last three evaluations: ours {mean_std(finals['ours'])} (n={len(finals['ours'])}), "
-                      f"OGBench {mean_std(finals['ogbench'])} (n={len(finals['ogbench'])})",
-                      link("ogbench_parity")))
+    cells += parity_cells(parity_runs, link("ogbench_parity"))
     for run in (r for path in sorted((STUDIES / "ogbench_parity").glob("*/other_runs.jsonl")) for r in jsonl(path)):
         curve = ", ".join(f"{p['overall']:.0f}% at {p['step'] // 1000}k" for p in run["curve"])
         cells.append((f"{NAMES[run['algo']]} on {run['env']} (`{run['entry']}`, one seed)", "a first run, not a study",

@@ -174,3 +174,22 @@ def test_the_tuning_row_ranks_the_methods_once_every_study_of_an_env_has_finishe
     (cell,) = tuning_cells(study)
     assert cell == (f"The best of an equal search on cube ({TUNING_TRIALS} trials of 20k steps each, one seed, the "
                     "tuning episodes)", "NF-GCBC > GCIQL", "NF-GCBC 64%, GCIQL 12%")
+
+
+def test_the_parity_rows_compare_runs_of_equal_updates_only() -> None:
+    """A longer run of one side (where an env's other tasks open) is no seed of the equal-steps comparison: the
+    verdict reads the 50k runs alone, and a number of updates only one side ran gets no row."""
+
+    def run(side: str, seed: int, steps: int, overall: float) -> dict:
+        return dict(env="scene-play-v0", algo="gcivl", side=side, seed=seed, steps=steps,
+                    curve=[dict(step=steps * i // 3, overall=overall) for i in (1, 2, 3)])
+
+    runs = [run("ours", 0, 50000, 10.0), run("ogbench", 0, 50000, 16.0), run("ogbench", 0, 300000, 60.0)]
+    (row,) = report.parity_cells(runs, "link")
+    assert row[0].startswith("GCIVL on scene-play-v0 beside OGBench's JAX GCIVL (same data, sizes, 50k steps")
+    assert row[1] == "no verdict yet: within 10 points on too few seeds"
+    assert row[2] == "last three evaluations: ours 10.0 (n=1), OGBench 16.0 (n=1)"
+    runs += [run("ours", 1, 50000, 30.0), run("ogbench", 1, 50000, 18.0)]
+    (row,) = report.parity_cells(runs, "link")
+    assert row[1] == "at parity: the gap is within the seeds' spread"  # gap +3, spread 20
+    assert "ours 20.0 ± 14.1 (n=2), OGBench 17.0 ± 1.4 (n=2)" in row[2]
