@@ -325,6 +325,8 @@ def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> 
     assert {(r.algo, r.fraction, r.seed): r.minutes for r in runs} == {
         ("x", 1.0, 1): 15.0, ("x", 0.5, 1): 15.0, ("y", 0.5, 0): None, ("y", 1.0, 1): None, ("y", 0.5, 1): None}
     assert [r.completes_pair for r in runs if r.algo == "y"] == [True, False, False]
+    given = plan.remaining_runs(study, plan.entries(conf, "tuned"), {("y", "a"): 30.0})
+    assert [(r.minutes, r.estimate()) for r in given if r.algo == "y"] == [(30.0, "~30 min, from --estimate")] * 3
     queues, left = plan.pack(runs, cores=1, minutes=20, margin=1.1)
     assert [(r.algo, r.fraction, r.seed) for r in queues[0]] == [("x", 1.0, 1)]  # 2 x 16.5 min > 20
     assert len(left) == 4
@@ -347,3 +349,9 @@ def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> 
     assert f"conf={conf}" in text and "preset=tuned" in text
     assert plan.main(["--minutes", "0", "--study", str(study)]) == 2
     assert "--minutes: expected a positive number, found 0.0" in capsys.readouterr().err
+    assert plan.main(["--minutes", "20", "--cores", "1", "--study", str(study), "-conf", str(conf),
+                      "--estimate", "y:a=30"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("longer than the budget itself") == 3 and "left for a later session: x a 0.5 seed 1" in out
+    assert plan.main(["--minutes", "10", "--study", str(study), "--estimate", "y:a=soon"]) == 2
+    assert "--estimate: expected ALGO:ENV=MINUTES with MINUTES > 0, found 'y:a=soon'" in capsys.readouterr().err

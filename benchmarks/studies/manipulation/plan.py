@@ -3,13 +3,15 @@
 A run's checkpoints live on its machine only, so a session that may be its machine's last should start only runs
 that can finish before it ends. This reads the committed study (``study.json`` and each env's ``runs.jsonl``),
 estimates every remaining run from the finished ones (median seconds of the same method on the same env, runs
-that did not resume; else the same method on another env; else unknown, left out), and packs them onto the
+that did not resume; else the same method on another env; else unknown, left out) unless ``--estimate`` gives
+its minutes (another env's runs can mislead: HIQL's tuned scene entry costs twice its cube one), and packs them onto the
 cores: runs that complete a seed's pair of fractions first (the half-data drop compares paired seeds), then the
 lowest seeds, each onto the least-loaded core it fits on. A run still in flight counts as remaining (only the
 committed rows are read): plan when none is running, or after publishing the ones that finished.
 
     python benchmarks/studies/manipulation/plan.py --minutes 150                   # the plan
     python benchmarks/studies/manipulation/plan.py --minutes 150 --write plan.sh   # and its script: bash plan.sh
+    python benchmarks/studies/manipulation/plan.py --minutes 150 --estimate hiql:scene-play-v0=190
 
 The script runs ``run.sh``'s command per run (its OUT, RESULTS, CONF and PRESET, the same defaults as the study's
 command), one core and one torch thread per queue, and publishes after every run; it first generates a dataset
@@ -68,14 +70,18 @@ def entries(conf: pathlib.Path, preset: str) -> set[tuple[str, str]]:
     return found
 
 
-def remaining_runs(study: pathlib.Path, startable: set[tuple[str, str]]) -> list[Run]:
-    """Every run of the study that has not finished and has its entry in ``startable``, with its estimate."""
+def remaining_runs(study: pathlib.Path, startable: set[tuple[str, str]],
+                   given: dict[tuple[str, str], float] | None = None) -> list[Run]:
+    """Every run of the study that has not finished and has its entry in ``startable``, with its estimate: the
+    minutes ``given`` for its ``(algo, env)``, else the finished runs'."""
     meta = json.loads((study / "study.json").read_text())
     rows = [r for env in meta["envs"] for r in read_runs(study / env).values() if r["status"] == "ok"]
     done = {(r["algo"], r["env"], r["fraction"], r["seed"]) for r in rows}
     whole = [r for r in rows if r.get("resumed_at") is None and r.get("seconds")]  # a resumed run's are partial
 
     def estimate(algo: str, env: str) -> tuple[float | None, str | None]:
+        if (algo, env) in (given or {}):
+            return given[algo, env], "--estimate"
         for same_env in (True, False):
             found = [r for r in whole if r["algo"] == algo and (r["env"] == env) == same_env]
             if found:
@@ -146,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"the folder of zoo files the runs train (default: {TUNED})")
     parser.add_argument("--preset", default="tuned", help="the entry of each env the runs train (ENV@PRESET)")
     parser.add_argument("--write", type=pathlib.Path, help="also write the plan's bash script here")
+    parser.add_argument("--estimate", action="append", default=[], metavar="ALGO:ENV=MINUTES",
+                        help="a run's minutes, over what the finished runs say (repeatable)")
     args = parser.parse_args(argv)
     for name in ("minutes", "cores", "margin"):
         if getattr(args, name) <= 0:
@@ -155,9 +163,21 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.study / "study.json").exists():
         print(f"plan.py: error: --study: expected a folder with study.json, found {args.study}", file=sys.stderr)
         return 2
+    given = {}
+    for text in args.estimate:
+        key, _, minutes = text.partition("=")
+        algo, _, env = key.partition(":")
+        try:
+            given[algo, env] = float(minutes)
+        except ValueError:
+            given[algo, env] = 0.0
+        if not (algo and env) or given[algo, env] <= 0:
+            print(f"plan.py: error: --estimate: expected ALGO:ENV=MINUTES with MINUTES > 0, found {text!r}",
+                  file=sys.stderr)
+            return 2
     meta = json.loads((args.study / "study.json").read_text())
     startable = entries(args.conf, args.preset)
-    runs = remaining_runs(args.study, startable)
+    runs = remaining_runs(args.study, startable, given)
     envs = sorted({run.env for run in runs if run.minutes is not None})
     generate = [env for env in envs if not (default_cache_dir() / f"{env}.npz").exists()]
     budget = args.minutes - sum(GENERATE_MINUTES.get(env, 30.0) for env in generate)
@@ -169,7 +189,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"core {core} (~{total:.0f} min): "
               + ("; ".join(f"{r.label()} ({r.estimate()})" for r in queue) or "nothing fits"))
     for run in left:
-        print(f"left for a later session: {run.label()} ({run.estimate()})")
+        # A run longer than the whole budget fits no later session either: it needs its checkpoints to outlive one.
+        where = ("longer than the budget itself, so it runs across sessions on a machine that keeps its checkpoints"
+                 if run.minutes is not None and args.margin * run.minutes > budget else "left for a later session")
+        print(f"{where}: {run.label()} ({run.estimate()})")
     missing = [f"{algo} on {env}" for env in meta["envs"] for algo in meta["algos"] if (algo, env) not in startable]
     if missing:
         print(f"not startable, no {args.preset!r} entry in {args.conf}: " + ", ".join(missing))
