@@ -6,6 +6,8 @@ process.
     python benchmarks/step_limit.py --entry pointmaze-medium-navigate-v0@cpu --algos nfhiql hiql \\
         --threads 1 2 --precisions fp32 bf16 --rounds 5 --steps 20 --out benchmarks/out/step_limit.json
     python benchmarks/step_limit.py --entry cube-single-play-v0 --algos nfhiql --compile off   # reference sizes
+    python benchmarks/step_limit.py --entry scene-play-v0@tuned -conf benchmarks/studies/manipulation/tuned \
+        --algos hiql nfhiql --threads 1 --precisions fp32   # a study's tuned entries
 
 - GFLOP per step: ``torch.utils.flop_counter.FlopCounterMode`` around one eager float32 step (matmuls only;
   elementwise work is not counted, so the limit is a floor).
@@ -62,11 +64,21 @@ def gemm_gflops(dtype: th.dtype, n: int = 256, iters: int = 200) -> float:
     return 2 * n**3 / statistics.median(timed(lambda: a @ b, iters, 10, CPU)) / 1e9
 
 
-def build(algo: str, entry: str, precision: str, compile_losses: str) -> Any:
+def config_path(algo: str, conf: str | None) -> pathlib.Path:
+    """``CONF/<algo>.yml`` (a study's tuned entries, say), else the package's zoo file of ``algo``."""
+    if conf is None:
+        return default_config_path(algo)
+    path = pathlib.Path(conf) / f"{algo}.yml"
+    if not path.is_file():
+        raise SystemExit(f"step_limit.py: error: -conf: expected a folder holding {algo}.yml, found no {path}")
+    return path
+
+
+def build(algo: str, entry: str, precision: str, compile_losses: str, conf: str | None = None) -> Any:
     """The entry's model on synthetic data of its env's widths, warmed up (compiled where the entry compiles)."""
     env_id, _, preset = entry.partition("@")
     cls = get_algo(algo)
-    hp = read_hyperparams(default_config_path(algo), env_id, cls, preset or None)
+    hp = read_hyperparams(config_path(algo, conf), env_id, cls, preset or None)
     kwargs = dict(hp.algo_kwargs)
     kwargs.pop("dataset_kwargs", None)
     if compile_losses != "entry":
@@ -97,7 +109,7 @@ def median_ms(fn: Callable[[], Any], steps: int) -> float:
 
 def measure(
     entry: str, algos: list[str], threads: list[int], precisions: list[str], rounds: int, steps: int,
-    compile_losses: str, warmup: int = 10,
+    compile_losses: str, warmup: int = 10, conf: str | None = None,
 ) -> tuple[list[dict[str, Any]], dict[tuple[str, str], Any]]:
     """One row per (algo, threads, precision), see the module docstring; and the models, by (algo, precision)."""
     configs = [(a, t, p) for a in algos for t in threads for p in precisions]
@@ -106,7 +118,7 @@ def measure(
     for algo in algos:
         for precision in precisions:
             th.set_num_threads(threads[0])
-            models[(algo, precision)] = build(algo, entry, precision, compile_losses)
+            models[(algo, precision)] = build(algo, entry, precision, compile_losses, conf)
         gflop[algo] = step_gflop(models[(algo, precisions[0])])
     for t in threads:
         th.set_num_threads(t)
@@ -200,6 +212,8 @@ def main(argv: list[str] | None = None) -> None:
         "--entry", default="pointmaze-medium-navigate-v0@cpu", help="ENV or ENV@PRESET of the zoo files"
     )
     parser.add_argument("--algos", nargs="+", default=["nfhiql"], help="registry names (each reads its zoo file)")
+    parser.add_argument("-conf", "--conf", default=None, metavar="FOLDER",
+                        help="read each algo's entry from FOLDER/ALGO.yml instead of the package's zoo files")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--precisions", nargs="+", default=list(PRECISIONS), choices=PRECISIONS)
     parser.add_argument("--rounds", type=int, default=5, help="rounds of every configuration in turn")
@@ -215,7 +229,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--precisions bf16: {bf16_unsupported(th.device('cpu'))}")
     warnings.filterwarnings("ignore", category=UserWarning)  # the synthetic dataset's degenerate-data warnings
     rows, models = measure(args.entry, args.algos, args.threads, args.precisions, args.rounds, args.steps,
-                           args.compile)
+                           args.compile, conf=args.conf)
     print(f"{args.entry}, torch {th.__version__}, {platform.processor() or platform.machine()}")
     table(rows)
     if args.profile:

@@ -258,6 +258,21 @@ def test_step_limit_rows_for_a_zoo_entry(tmp_path, capsys, monkeypatch) -> None:
         step_limit.env_widths("humanoidmaze-medium-navigate-v0")
 
 
+def test_step_limit_reads_a_study_s_tuned_entries(tmp_path) -> None:
+    """-conf FOLDER: the entry comes from FOLDER/ALGO.yml (the manipulation study's tuned HIQL: batch 512, a 2x384
+    value), not the package's zoo file; a folder without the algo's file is named before any model is built."""
+    import step_limit
+
+    out = tmp_path / "rows.json"
+    tuned = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "studies" / "manipulation" / "tuned"
+    step_limit.main(["--entry", "cube-single-play-v0@tuned", "-conf", str(tuned), "--algos", "hiql", "--threads", "1",
+                     "--precisions", "fp32", "--rounds", "1", "--steps", "1", "--compile", "off", "--out", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["batch_size"] == 512 and row["entry"] == "cube-single-play-v0@tuned"
+    with pytest.raises(SystemExit, match=r"-conf: expected a folder holding hiql.yml, found no .*hiql.yml"):
+        step_limit.main(["--entry", "cube-single-play-v0@tuned", "-conf", str(tmp_path), "--algos", "hiql"])
+
+
 def test_parity_runner_trains_evaluates_and_skips_finished_runs(tmp_path, monkeypatch, capsys) -> None:
     """Our side of benchmarks/ogbench_parity.py (OGBench's needs its JAX venv): one row per run with the curve at
     every evaluation step, skipped when run again with the same settings, and a report row."""
