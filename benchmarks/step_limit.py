@@ -39,7 +39,7 @@ from torch.utils.flop_counter import FlopCounterMode
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from sb3_nfhiql.algos import get_algo  # noqa: E402
 from sb3_nfhiql.common.nn.precision import PRECISIONS, bf16_unsupported  # noqa: E402
-from sb3_nfhiql.hyperparams import default_config_path, read_hyperparams  # noqa: E402
+from sb3_nfhiql.hyperparams import config_path, read_hyperparams  # noqa: E402
 
 from speed import print_table, synthetic_dataset, timed  # noqa: E402
 
@@ -64,21 +64,14 @@ def gemm_gflops(dtype: th.dtype, n: int = 256, iters: int = 200) -> float:
     return 2 * n**3 / statistics.median(timed(lambda: a @ b, iters, 10, CPU)) / 1e9
 
 
-def config_path(algo: str, conf: str | None) -> pathlib.Path:
-    """``CONF/<algo>.yml`` (a study's tuned entries, say), else the package's zoo file of ``algo``."""
-    if conf is None:
-        return default_config_path(algo)
-    path = pathlib.Path(conf) / f"{algo}.yml"
-    if not path.is_file():
-        raise SystemExit(f"step_limit.py: error: -conf: expected a folder holding {algo}.yml, found no {path}")
-    return path
-
-
 def build(algo: str, entry: str, precision: str, compile_losses: str, conf: str | None = None) -> Any:
     """The entry's model on synthetic data of its env's widths, warmed up (compiled where the entry compiles)."""
     env_id, _, preset = entry.partition("@")
     cls = get_algo(algo)
-    hp = read_hyperparams(config_path(algo, conf), env_id, cls, preset or None)
+    path = config_path(algo, conf)
+    if not path.is_file():
+        raise SystemExit(f"step_limit.py: error: -conf: expected a folder holding {algo}.yml, found no {path}")
+    hp = read_hyperparams(path, env_id, cls, preset or None)
     kwargs = dict(hp.algo_kwargs)
     kwargs.pop("dataset_kwargs", None)
     if compile_losses != "entry":

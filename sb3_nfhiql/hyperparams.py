@@ -280,3 +280,16 @@ def default_config_path(algo: str) -> pathlib.Path:
         if candidate.exists():
             return candidate
     return CONFIG_DIR / f"{algo}.yml"
+
+
+def config_path(algo: str, conf: str | pathlib.Path | None = None) -> pathlib.Path:
+    """The zoo file of ``algo`` that ``-conf`` names: ``conf/<algo>.yml`` for a folder (a study's tuned entries,
+    one file per algorithm), ``conf`` itself for a file, :func:`default_config_path` for None.
+
+    :param algo: registry name
+    :param conf: a folder of zoo files, one zoo file, or None
+    """
+    if conf is None:
+        return default_config_path(algo)
+    path = pathlib.Path(conf)
+    return path / f"{algo}.yml" if path.is_dir() else path

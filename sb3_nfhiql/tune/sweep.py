@@ -164,15 +164,6 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---- the grid ----------------------------------------------------------------------------------------------
-def _conf_for(conf_file: str | None, algo: str) -> pathlib.Path:
-    from sb3_nfhiql.hyperparams import default_config_path
-
-    if conf_file is None:
-        return default_config_path(algo)
-    path = pathlib.Path(conf_file)
-    return path / f"{algo}.yml" if path.is_dir() else path
-
-
 def _check(name: str, value: Any, ok: bool, expected: str) -> None:
     if not ok:
         raise ValueError(f"{name}: expected {expected}, found {value!r}")
@@ -209,6 +200,7 @@ def plan_runs(
         ``threads`` and ``device``, and the settings recorded with its row
     """
     from sb3_nfhiql.datasets import BUILTIN_DATASETS
+    from sb3_nfhiql.hyperparams import config_path
     from sb3_nfhiql.run_config import RunConfig, TrainFlags
 
     for name, values in (("algos", algos), ("envs", envs), ("fractions", fractions), ("seeds", seeds)):
@@ -223,7 +215,7 @@ def plan_runs(
     builtins: set[str] = set()
     specs = []
     for algo, env in itertools.product(algos, envs):
-        conf = _conf_for(conf_file, algo)
+        conf = config_path(algo, conf_file)
         base = TrainFlags(algo=algo, env=env, log_folder=str(log_folder), preset=preset, threads=threads,
                           device=device, no_progress=True, conf_file=str(conf.resolve()), dataset=dataset,
                           dataset_episodes=dataset_episodes, n_timesteps=n_timesteps, eval_freq=eval_freq,

@@ -142,6 +142,17 @@ def script(queues: list[list[Run]], generate: list[str], conf: pathlib.Path, pre
     return "\n".join(lines) + "\n"
 
 
+def parse_estimate(text: str) -> tuple[str, str, float] | None:
+    """``ALGO:ENV=MINUTES`` as ``(algo, env, minutes)``; None when a part is missing or MINUTES is not > 0."""
+    key, _, minutes = text.partition("=")
+    algo, _, env = key.partition(":")
+    try:
+        value = float(minutes)
+    except ValueError:
+        return None
+    return (algo, env, value) if algo and env and value > 0 else None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, required=True, help="time left for runs, per core")
@@ -165,16 +176,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     given = {}
     for text in args.estimate:
-        key, _, minutes = text.partition("=")
-        algo, _, env = key.partition(":")
-        try:
-            given[algo, env] = float(minutes)
-        except ValueError:
-            given[algo, env] = 0.0
-        if not (algo and env) or given[algo, env] <= 0:
+        parsed = parse_estimate(text)
+        if parsed is None:
             print(f"plan.py: error: --estimate: expected ALGO:ENV=MINUTES with MINUTES > 0, found {text!r}",
                   file=sys.stderr)
             return 2
+        algo, env, given[algo, env] = parsed
     meta = json.loads((args.study / "study.json").read_text())
     startable = entries(args.conf, args.preset)
     runs = remaining_runs(args.study, startable, given)
