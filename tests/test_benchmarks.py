@@ -312,10 +312,7 @@ def test_parity_table_gives_each_task_over_the_last_three_evaluations() -> None:
     assert row.endswith("| 70/0/5/0/0 | 2.5 |")
 
 
-def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> None:
-    """The manipulation study's session plan: estimates from whole finished runs only (a resumed run's seconds are
-    partial), pair-completing runs first, nothing over the budget, no run without its entry, and a script that
-    runs exactly the planned runs."""
+def _session_plan(monkeypatch):
     import importlib.util
 
     path = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "studies" / "manipulation" / "plan.py"
@@ -323,7 +320,14 @@ def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> 
     plan = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, spec.name, plan)  # its dataclass looks its module up there
     spec.loader.exec_module(plan)
+    return plan
 
+
+def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> None:
+    """The manipulation study's session plan: estimates from whole finished runs only (a resumed run's seconds are
+    partial), pair-completing runs first, nothing over the budget, no run without its entry, and a script that
+    runs exactly the planned runs."""
+    plan = _session_plan(monkeypatch)
     study, conf = tmp_path / "study", tmp_path / "conf"
     (study / "a").mkdir(parents=True)
     conf.mkdir()
@@ -370,3 +374,62 @@ def test_session_plan_packs_the_runs_that_fit(tmp_path, capsys, monkeypatch) -> 
     assert out.count("longer than the budget itself") == 3 and "left for a later session: x a 0.5 seed 1" in out
     assert plan.main(["--minutes", "10", "--study", str(study), "--estimate", "y:a=soon"]) == 2
     assert "--estimate: expected ALGO:ENV=MINUTES with MINUTES > 0, found 'y:a=soon'" in capsys.readouterr().err
+
+
+def test_session_plan_continues_a_run_its_script_left_stopped(tmp_path, capsys, monkeypatch) -> None:
+    """A run that the plan's own script started and that stopped after a checkpoint (the session ended) is found by
+    the next plan in the same folder as sweep would find it: planned first, for the steps it has left."""
+    import shlex
+
+    import yaml
+
+    from sb3_nfhiql.tune import sweep as sweep_module
+
+    plan = _session_plan(monkeypatch)
+    env = "pointmaze-medium-navigate-v0"
+    study, conf, out, data = tmp_path / "study", tmp_path / "conf", tmp_path / "out", tmp_path / "data"
+    for folder in (study / env, conf, data):
+        folder.mkdir(parents=True)
+    (data / f"{env}.npz").write_bytes(b"")  # cached: no generation time off the budget
+    monkeypatch.setenv("SB3_NFHIQL_DATA_DIR", str(data))
+    (study / "study.json").write_text(json.dumps(dict(envs=[env], algos=["gcbc"], seed_list=[0, 1])))
+    finished = dict(algo="gcbc", env=env, fraction=0.5, seed=1, status="ok", seconds=6000, resumed_at=None)
+    (study / env / "runs.jsonl").write_text(json.dumps(finished) + "\n")
+    entry = {"n_timesteps": 100, "eval_freq": 25, "dataset": str(data / f"{env}.npz")}
+    (conf / "gcbc.yml").write_text(yaml.safe_dump({f"{env}@tuned": entry}))
+    args = ["--minutes", "130", "--cores", "1", "--study", str(study), "-conf", str(conf), "--out", str(out)]
+
+    monkeypatch.chdir(tmp_path)
+    assert plan.main(args + ["--write", "plan.sh"]) == 0
+    first = capsys.readouterr().out
+    assert "core 0 (~100 min): gcbc pointmaze-medium-navigate-v0 1 seed 1 (~100 min)" in first  # the pair first
+    # The script's first sweep, run as its shell would (its variables are the plan's), stops after step 25.
+    text = pathlib.Path("plan.sh").read_text()
+    line = text[text.index("sb3-nfhiql sweep"):].split(";")[0]
+    for name, value in (("$preset", "tuned"), ("$conf", str(conf)), ("$out", str(out))):
+        line = line.replace(f'"{name}', f'"{value}')
+    flags = shlex.split(line)[2:]  # after `sb3-nfhiql sweep`
+
+    def stop_after_a_checkpoint(ray, pending, root, *rest) -> None:
+        for spec in pending:
+            run_dir = pathlib.Path(spec["flags"]["log_folder"]) / spec["algo"] / f"{env}_1"
+            (run_dir / env).mkdir(parents=True)
+            (run_dir / env / "args.yml").write_text(yaml.safe_dump({"command": "train", **spec["flags"]}))
+            (run_dir / "rl_model_25_steps.zip").write_bytes(b"")
+
+    monkeypatch.setattr(sweep_module, "require", lambda *a: None)
+    monkeypatch.setattr(sweep_module, "_run_on_ray", stop_after_a_checkpoint)
+    assert sweep_module.main(flags) == 0
+    assert plan.main(args) == 0
+    again = capsys.readouterr().out
+    assert ("core 0 (~75 min): gcbc pointmaze-medium-navigate-v0 1 seed 1 (~75 min left, resumes from step 25)"
+            in again), again
+    assert "left for a later session: gcbc pointmaze-medium-navigate-v0 1 seed 0 (~100 min)" in again
+    stopped = plan.with_resume_points(plan.remaining_runs(study, plan.entries(conf, "tuned")), out, conf, "tuned")
+    assert [(r.seed, r.fraction, r.resumes_from) for r in stopped] == [(0, 1.0, None), (0, 0.5, None), (1, 1.0, 25)]
+    # Another folder, or other flags (here another zoo file), are not this run's attempt: it starts afresh.
+    assert plan.resume_point(stopped[2], tmp_path / "elsewhere", conf, "tuned") is None
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "gcbc.yml").write_text((conf / "gcbc.yml").read_text())
+    assert plan.resume_point(stopped[2], out, other, "tuned") is None

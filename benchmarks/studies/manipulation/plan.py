@@ -1,21 +1,24 @@
 """Which of the comparison's remaining runs fit in one session, and the script that runs them.
 
-A run's checkpoints live on its machine only, so a session that may be its machine's last should start only runs
-that can finish before it ends. This reads the committed study (``study.json`` and each env's ``runs.jsonl``),
-estimates every remaining run from the finished ones (median seconds of the same method on the same env, runs
-that did not resume; else the same method on another env; else unknown, left out) unless ``--estimate`` gives
-its minutes (another env's runs can mislead: HIQL's tuned scene entry costs twice its cube one), and packs them onto the
-cores: runs that complete a seed's pair of fractions first (the half-data drop compares paired seeds), then the
-lowest seeds, each onto the least-loaded core it fits on. A run still in flight counts as remaining (only the
-committed rows are read): plan when none is running, or after publishing the ones that finished.
+A run's checkpoints live in its folder under ``--out``, on its machine: a later session finds them only where its
+machine kept that disk (some sessions' machines have, others started bare). So a session starts the runs that can
+finish before it ends, and a stopped run found under ``--out`` (checkpoints, no final model: what ``sweep`` would
+continue) is planned for the steps it has left, before any other. This reads the committed study
+(``study.json`` and each env's ``runs.jsonl``), estimates every remaining run from the finished ones (median seconds
+of the same method on the same env, runs that did not resume; else the same method on another env; else unknown,
+left out) unless ``--estimate`` gives its minutes (another env's runs can mislead: HIQL's tuned scene entry costs
+twice its cube one), and packs them onto the cores: stopped runs first, then runs that complete a seed's pair of
+fractions (the half-data drop compares paired seeds), then the lowest seeds, each onto the least-loaded core it fits
+on. A run still in flight counts as remaining (only the committed rows are read), and as stopped at its last
+checkpoint: plan when none is running, or after publishing the ones that finished.
 
     python benchmarks/studies/manipulation/plan.py --minutes 150                   # the plan
     python benchmarks/studies/manipulation/plan.py --minutes 150 --write plan.sh   # and its script: bash plan.sh
     python benchmarks/studies/manipulation/plan.py --minutes 150 --estimate hiql:scene-play-v0=190
 
-The script runs ``run.sh``'s command per run (its OUT, RESULTS, CONF and PRESET, the same defaults as the study's
-command), one core and one torch thread per queue, and publishes after every run; it first generates a dataset
-that is not cached (``GENERATE_MINUTES`` of the budget) and restores the committed runs.
+The script runs ``run.sh``'s command per run (its RESULTS, CONF and PRESET, the same defaults as the study's
+command, and ``--out`` as its OUT), one core and one torch thread per queue, and publishes after every run; it first
+generates a dataset that is not cached (``GENERATE_MINUTES`` of the budget) and restores the committed runs.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from sb3_nfhiql.tune.sweep import read_runs
 
 HERE = pathlib.Path(__file__).resolve().parent
 TUNED = "benchmarks/studies/manipulation/tuned"  # as run.sh's CONF: the script runs from the repository
+OUT = "benchmarks/out/manipulation"  # as run.sh's OUT
 # Measured on the 2-core VM: cube-single with one process per core, 16 min; scene with one process on a quiet
 # core, ~30 min (two processes would take less: not measured, so the budget keeps 30).
 GENERATE_MINUTES = {"cube-single-play-v0": 16.0, "scene-play-v0": 30.0}
@@ -49,6 +53,7 @@ class Run:
     minutes: float | None  # the estimate; None when no run of the method has finished anywhere yet
     completes_pair: bool
     estimated_on: str | None = None  # the env whose runs gave the estimate, where it is not this run's
+    resumes_from: int | None = None  # the checkpoint's step of a stopped attempt; minutes are then what is left
 
     def label(self) -> str:
         return f"{self.algo} {self.env} {self.fraction:g} seed {self.seed}"
@@ -56,7 +61,10 @@ class Run:
     def estimate(self) -> str:
         if self.minutes is None:
             return "no estimate: no run of it finished yet"
-        return f"~{self.minutes:.0f} min" + (f", from {self.estimated_on}" if self.estimated_on else "")
+        where = f", from {self.estimated_on}" if self.estimated_on else ""
+        if self.resumes_from is not None:
+            return f"~{self.minutes:.0f} min left{where}, resumes from step {self.resumes_from}"
+        return f"~{self.minutes:.0f} min{where}"
 
 
 def entries(conf: pathlib.Path, preset: str) -> set[tuple[str, str]]:
@@ -100,13 +108,48 @@ def remaining_runs(study: pathlib.Path, startable: set[tuple[str, str]],
     return runs
 
 
+def resume_point(run: Run, out: pathlib.Path, conf: pathlib.Path, preset: str) -> tuple[int, int] | None:
+    """``(the step it resumes from, its steps)`` of a stopped attempt at ``run`` in ``out``: the folder that
+    ``sweep`` would continue, found by sweep itself from the flags the plan's script gives it; None without one.
+
+    :param run: a remaining run
+    :param out: the script's OUT (each env's sweep folder under it)
+    :param conf: the zoo files the script trains (``-conf``)
+    :param preset: the entry it trains (``ENV@PRESET``)
+    """
+    if not (out / run.env / run.algo).is_dir():
+        return None  # no attempt of this method here (and a method without its entry has no spec to build)
+    from sb3_nfhiql.runs import latest_checkpoint
+    from sb3_nfhiql.tune.sweep import plan_runs, stopped_run
+
+    # As the script's `sweep --cpus-per-run 1 -f OUT/ENV` builds it: the same flags find the same folder.
+    (spec,), _ = plan_runs([run.algo], [run.env], [run.fraction], [run.seed], preset=preset, n_timesteps=None,
+                           eval_freq=None, eval_episodes=None, dataset=None, dataset_episodes=None, data_dir=None,
+                           conf_file=str(conf), log_folder=(out / run.env).resolve(), threads=1, device="cpu",
+                           params=None)
+    stopped = stopped_run(spec)
+    return None if stopped is None else (latest_checkpoint(stopped)[1], spec["settings"]["n_timesteps"])
+
+
+def with_resume_points(runs: list[Run], out: pathlib.Path, conf: pathlib.Path, preset: str) -> list[Run]:
+    """``runs``, each stopped one with its step and the minutes of its steps left (its estimate scaled)."""
+    for run in runs:
+        found = resume_point(run, out, conf, preset)
+        if found is not None:
+            run.resumes_from, steps = found
+            if run.minutes is not None:
+                run.minutes *= max(0.0, 1.0 - run.resumes_from / steps)
+    return runs
+
+
 def pack(runs: list[Run], cores: int, minutes: float, margin: float) -> tuple[list[list[Run]], list[Run]]:
-    """``(runs per core, left out)``: each run, pair-completing ones and low seeds first, onto the least-loaded
-    core where ``margin`` x its estimate still fits in ``minutes``."""
+    """``(runs per core, left out)``: each run, stopped ones, then pair-completing ones and low seeds first, onto
+    the least-loaded core where ``margin`` x its estimate still fits in ``minutes``."""
     queues: list[list[Run]] = [[] for _ in range(cores)]
     load = [0.0] * cores
     left = []
-    for run in sorted(runs, key=lambda r: (not r.completes_pair, r.seed, -(r.minutes or 0))):
+    first = sorted(runs, key=lambda r: (r.resumes_from is None, not r.completes_pair, r.seed, -(r.minutes or 0)))
+    for run in first:
         core = min(range(cores), key=load.__getitem__)
         if run.minutes is None or load[core] + margin * run.minutes > minutes:
             left.append(run)
@@ -116,11 +159,12 @@ def pack(runs: list[Run], cores: int, minutes: float, margin: float) -> tuple[li
     return queues, left
 
 
-def script(queues: list[list[Run]], generate: list[str], conf: pathlib.Path, preset: str) -> str:
+def script(queues: list[list[Run]], generate: list[str], conf: pathlib.Path, preset: str,
+           out: pathlib.Path = pathlib.Path(OUT)) -> str:
     """The bash script of a plan: datasets, restore, then one background queue per core."""
     lines = ["#!/usr/bin/env bash", "# Written by benchmarks/studies/manipulation/plan.py; run from the repository.",
              "set -uo pipefail",
-             'out=${OUT:-benchmarks/out/manipulation}; results=${RESULTS:-benchmarks/studies/manipulation}',
+             f'out={shlex.quote(str(out))}; results=${{RESULTS:-benchmarks/studies/manipulation}}',
              f"conf={shlex.quote(str(conf))}; preset={shlex.quote(preset)}",
              "export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1", 'mkdir -p "$out"']
     lines += [f"sb3-nfhiql generate --env {env} --n-workers {len(queues)} || exit 1" for env in generate]
@@ -161,6 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--study", type=pathlib.Path, default=HERE, help="the committed study folder")
     parser.add_argument("-conf", "--conf", type=pathlib.Path, default=pathlib.Path(TUNED),
                         help=f"the folder of zoo files the runs train (default: {TUNED})")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path(OUT),
+                        help=f"the runs' folder (each env's sweep folder under it), where stopped runs are found "
+                             f"(default: {OUT})")
     parser.add_argument("--preset", default="tuned", help="the entry of each env the runs train (ENV@PRESET)")
     parser.add_argument("--write", type=pathlib.Path, help="also write the plan's bash script here")
     parser.add_argument("--estimate", action="append", default=[], metavar="ALGO:ENV=MINUTES",
@@ -184,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         algo, env, given[algo, env] = parsed
     meta = json.loads((args.study / "study.json").read_text())
     startable = entries(args.conf, args.preset)
-    runs = remaining_runs(args.study, startable, given)
+    runs = with_resume_points(remaining_runs(args.study, startable, given), args.out, args.conf, args.preset)
     envs = sorted({run.env for run in runs if run.minutes is not None})
     generate = [env for env in envs if not (default_cache_dir() / f"{env}.npz").exists()]
     budget = args.minutes - sum(GENERATE_MINUTES.get(env, 30.0) for env in generate)
@@ -208,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             print("plan.py: error: --write: no run fits in the budget, nothing to write", file=sys.stderr)
             return 1
         planned = [env for env in generate if any(r.env == env for q in queues for r in q)]
-        args.write.write_text(script(queues, planned, args.conf, args.preset))
+        args.write.write_text(script(queues, planned, args.conf, args.preset, args.out))
         print(f"wrote {args.write}: bash {args.write}")
     return 0
 
